@@ -1,0 +1,424 @@
+//! Global least-squares cubic B-spline surface of the height map, with analytic derivatives.
+//!
+//! One tensor-product uniform cubic B-spline covers the whole image, a control point every
+//! `control_spacing_px` pixels in x and y, knots extended past the image edges so that every
+//! pixel sees the same four basis functions per axis. This is the "global tensor-product fit"
+//! paper-notes allows in place of the authors' 45 px tiles: it has no seams to average away.
+//!
+//! With every pixel weighted equally, the least-squares problem separates:
+//! `C = Gy^-1 By^T Z Bx Gx^-1` with the small banded Gram matrices `G = B^T B`, factored once
+//! with faer's Cholesky. Pixels with weight 0 (invalid depth) are handled by EM-style
+//! re-imputation: they are replaced by the current fit and the fit is repeated, which converges
+//! to the weighted least-squares solution.
+
+use crate::grid::{Grid, Mask};
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+use rayon::prelude::*;
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SurfaceParams {
+    /// Distance between control points (px); larger is smoother.
+    pub control_spacing_px: f64,
+    /// EM re-imputation rounds for pixels without data (0 = fit the filled map as it is).
+    pub fill_iterations: usize,
+}
+
+impl Default for SurfaceParams {
+    fn default() -> Self {
+        SurfaceParams { control_spacing_px: 16.0, fill_iterations: 3 }
+    }
+}
+
+impl SurfaceParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.control_spacing_px.is_finite() && self.control_spacing_px >= 2.0) {
+            return Err("surface.control_spacing_px must be a number >= 2".into());
+        }
+        Ok(())
+    }
+}
+
+/// Uniform cubic B-spline basis values `[b0, b1, b2, b3]` at local parameter `u` in [0, 1],
+/// and their first and second derivatives with respect to `u`.
+///
+/// ```
+/// use kernels_ref::bspline_surface::cubic_basis;
+/// let (b, _, _) = cubic_basis(0.3);
+/// assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+/// ```
+pub fn cubic_basis(u: f64) -> ([f64; 4], [f64; 4], [f64; 4]) {
+    let v = 1.0 - u;
+    let (u2, u3) = (u * u, u * u * u);
+    let b = [
+        v * v * v / 6.0,
+        (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0,
+        (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0,
+        u3 / 6.0,
+    ];
+    let d1 =
+        [-v * v / 2.0, (3.0 * u2 - 4.0 * u) / 2.0, (-3.0 * u2 + 2.0 * u + 1.0) / 2.0, u2 / 2.0];
+    let d2 = [v, 3.0 * u - 2.0, 1.0 - 3.0 * u, u];
+    (b, d1, d2)
+}
+
+/// The basis along one image axis: for each pixel, its first control index and the four
+/// weights (and derivatives per pixel) of controls `first..first + 4`.
+#[derive(Clone, Debug)]
+pub struct AxisBasis {
+    spacing: f64,
+    controls: usize,
+    first: Vec<usize>,
+    value: Vec<[f64; 4]>,
+    d1: Vec<[f64; 4]>,
+    d2: Vec<[f64; 4]>,
+}
+
+impl AxisBasis {
+    /// Basis for `n` pixels at positions 0..n; `None` if there would be more controls than
+    /// pixels (the fit would be under-determined).
+    pub fn new(n: usize, spacing: f64) -> Option<AxisBasis> {
+        let spans = (((n.max(1) - 1) as f64 / spacing).ceil() as usize).max(1);
+        let controls = spans + 3;
+        if controls > n {
+            return None;
+        }
+        let mut basis =
+            AxisBasis { spacing, controls, first: vec![], value: vec![], d1: vec![], d2: vec![] };
+        for i in 0..n {
+            let (k, b, d1, d2) = basis.at(i as f64);
+            basis.first.push(k);
+            basis.value.push(b);
+            basis.d1.push(d1);
+            basis.d2.push(d2);
+        }
+        Some(basis)
+    }
+
+    pub fn controls(&self) -> usize {
+        self.controls
+    }
+
+    /// First control index, values and derivatives (per pixel) at position `t` pixels.
+    fn at(&self, t: f64) -> (usize, [f64; 4], [f64; 4], [f64; 4]) {
+        let s = t / self.spacing;
+        let k = (s.floor().max(0.0) as usize).min(self.controls - 4);
+        let (b, d1, d2) = cubic_basis(s - k as f64);
+        let inv = 1.0 / self.spacing;
+        (k, b, d1.map(|v| v * inv), d2.map(|v| v * inv * inv))
+    }
+
+    /// `B^T B`, the Gram matrix of the basis over the pixels.
+    fn gram(&self) -> Mat<f64> {
+        let mut g = Mat::<f64>::zeros(self.controls, self.controls);
+        for (k, b) in self.first.iter().zip(&self.value) {
+            for i in 0..4 {
+                for j in 0..4 {
+                    g[(k + i, k + j)] += b[i] * b[j];
+                }
+            }
+        }
+        g
+    }
+}
+
+/// A fitted surface: control heights `controls[(row_y, col_x)]` over the two axis bases.
+#[derive(Clone, Debug)]
+pub struct BSplineSurface {
+    bx: AxisBasis,
+    by: AxisBasis,
+    controls: Mat<f64>,
+}
+
+/// The fitted height and its derivatives, all in mm (x and y scaled by `pixel_mm`).
+#[derive(Clone, Debug)]
+pub struct SurfaceMaps {
+    pub z: Grid<f32>,
+    pub zx: Grid<f32>,
+    pub zy: Grid<f32>,
+    pub zxx: Grid<f32>,
+    pub zxy: Grid<f32>,
+    pub zyy: Grid<f32>,
+}
+
+impl BSplineSurface {
+    /// Least-squares fit to every pixel of `z` (all finite, weight 1).
+    /// `None` when the image is too small for the spacing (fewer pixels than controls).
+    ///
+    /// ```
+    /// use kernels_ref::{bspline_surface::BSplineSurface, grid::Grid};
+    /// let ramp = Grid::from_fn(40, 30, |x, y| (2.0 * x as f64 - y as f64) as f32);
+    /// let s = BSplineSurface::fit(&ramp, 8.0).unwrap();
+    /// let d = s.eval(10.5, 7.25);
+    /// assert!((d[0] - 13.75).abs() < 1e-9 && (d[1] - 2.0).abs() < 1e-9);
+    /// ```
+    pub fn fit<T: Copy + Into<f64> + Sync>(z: &Grid<T>, spacing: f64) -> Option<BSplineSurface> {
+        let bx = AxisBasis::new(z.width(), spacing)?;
+        let by = AxisBasis::new(z.height(), spacing)?;
+        let controls = solve_separable(&bx, &by, z)?;
+        Some(BSplineSurface { bx, by, controls })
+    }
+
+    /// Weighted fit: pixels where `has_data` is false carry no weight. Their values in `z`
+    /// (finite: e.g. a nearest-neighbour fill) only seed the EM re-imputation.
+    pub fn fit_weighted(
+        z: &Grid<f32>,
+        has_data: &Mask,
+        p: &SurfaceParams,
+    ) -> Option<BSplineSurface> {
+        let mut surface = BSplineSurface::fit(z, p.control_spacing_px)?;
+        let missing: Vec<usize> =
+            has_data.data().iter().enumerate().filter(|(_, &d)| !d).map(|(i, _)| i).collect();
+        if missing.is_empty() {
+            return Some(surface);
+        }
+        let mut work = z.clone();
+        let w = z.width();
+        for _ in 0..p.fill_iterations {
+            let values: Vec<f32> =
+                missing.par_iter().map(|&i| surface.value_at_pixel(i % w, i / w) as f32).collect();
+            for (&i, v) in missing.iter().zip(values) {
+                work.data_mut()[i] = v;
+            }
+            surface.controls = solve_separable(&surface.bx, &surface.by, &work)?;
+        }
+        Some(surface)
+    }
+
+    /// Control heights, rows along y.
+    pub fn controls(&self) -> &Mat<f64> {
+        &self.controls
+    }
+
+    /// `[z, z_x, z_y, z_xx, z_xy, z_yy]` at any point (pixel units), in f64.
+    pub fn eval(&self, x: f64, y: f64) -> [f64; 6] {
+        let (kx, bx, dx, ddx) = self.bx.at(x);
+        let (ky, by, dy, ddy) = self.by.at(y);
+        let mut out = [0.0; 6];
+        for j in 0..4 {
+            for i in 0..4 {
+                let c = self.controls[(ky + j, kx + i)];
+                out[0] += by[j] * bx[i] * c;
+                out[1] += by[j] * dx[i] * c;
+                out[2] += dy[j] * bx[i] * c;
+                out[3] += by[j] * ddx[i] * c;
+                out[4] += dy[j] * dx[i] * c;
+                out[5] += ddy[j] * bx[i] * c;
+            }
+        }
+        out
+    }
+
+    fn value_at_pixel(&self, x: usize, y: usize) -> f64 {
+        let (kx, bx) = (self.bx.first[x], &self.bx.value[x]);
+        let (ky, by) = (self.by.first[y], &self.by.value[y]);
+        let mut v = 0.0;
+        for j in 0..4 {
+            for i in 0..4 {
+                v += by[j] * bx[i] * self.controls[(ky + j, kx + i)];
+            }
+        }
+        v
+    }
+
+    /// Height and derivatives at every pixel, separably: first along x for each control row,
+    /// then along y. Derivatives are per mm, with `pixel_mm` the pixel footprint.
+    pub fn maps(&self, pixel_mm: f64) -> SurfaceMaps {
+        let (w, h) = (self.bx.first.len(), self.by.first.len());
+        // rows[j] = (value, d/dx, d2/dx2) of control row j along x, for every pixel column.
+        let rows: Vec<[Vec<f64>; 3]> = (0..self.by.controls)
+            .into_par_iter()
+            .map(|j| {
+                let mut out = [vec![0.0; w], vec![0.0; w], vec![0.0; w]];
+                for x in 0..w {
+                    let k = self.bx.first[x];
+                    for i in 0..4 {
+                        let c = self.controls[(j, k + i)];
+                        out[0][x] += self.bx.value[x][i] * c;
+                        out[1][x] += self.bx.d1[x][i] * c;
+                        out[2][x] += self.bx.d2[x][i] * c;
+                    }
+                }
+                out
+            })
+            .collect();
+        let (s1, s2) = (1.0 / pixel_mm, 1.0 / (pixel_mm * pixel_mm));
+        let mut planes: [Vec<f32>; 6] = std::array::from_fn(|_| vec![0.0f32; w * h]);
+        let [z, zx, zy, zxx, zxy, zyy] = &mut planes;
+        z.par_chunks_mut(w)
+            .zip(zx.par_chunks_mut(w))
+            .zip(zy.par_chunks_mut(w))
+            .zip(zxx.par_chunks_mut(w))
+            .zip(zxy.par_chunks_mut(w))
+            .zip(zyy.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (((((z, zx), zy), zxx), zxy), zyy))| {
+                let k = self.by.first[y];
+                let (b, d1, d2) = (self.by.value[y], self.by.d1[y], self.by.d2[y]);
+                for x in 0..w {
+                    let mut acc = [0.0f64; 6];
+                    for j in 0..4 {
+                        let [r0, r1, r2] = &rows[k + j];
+                        acc[0] += b[j] * r0[x];
+                        acc[1] += b[j] * r1[x];
+                        acc[2] += d1[j] * r0[x];
+                        acc[3] += b[j] * r2[x];
+                        acc[4] += d1[j] * r1[x];
+                        acc[5] += d2[j] * r0[x];
+                    }
+                    z[x] = acc[0] as f32;
+                    zx[x] = (acc[1] * s1) as f32;
+                    zy[x] = (acc[2] * s1) as f32;
+                    zxx[x] = (acc[3] * s2) as f32;
+                    zxy[x] = (acc[4] * s2) as f32;
+                    zyy[x] = (acc[5] * s2) as f32;
+                }
+            });
+        let [z, zx, zy, zxx, zxy, zyy] = planes.map(|p| Grid::from_vec(w, h, p));
+        SurfaceMaps { z, zx, zy, zxx, zxy, zyy }
+    }
+}
+
+/// `C = Gy^-1 (By^T Z Bx) Gx^-1`.
+fn solve_separable<T: Copy + Into<f64> + Sync>(
+    bx: &AxisBasis,
+    by: &AxisBasis,
+    z: &Grid<T>,
+) -> Option<Mat<f64>> {
+    let (w, ncx, ncy) = (z.width(), bx.controls, by.controls);
+    // r[y] = Z[y, :] Bx: each pixel scatters into its four controls.
+    let r: Vec<Vec<f64>> = (0..z.height())
+        .into_par_iter()
+        .map(|y| {
+            let mut acc = vec![0.0; ncx];
+            for (x, &v) in z.row(y).iter().enumerate().take(w) {
+                let k = bx.first[x];
+                for i in 0..4 {
+                    acc[k + i] += bx.value[x][i] * v.into();
+                }
+            }
+            acc
+        })
+        .collect();
+    let mut t = Mat::<f64>::zeros(ncy, ncx);
+    for (y, ry) in r.iter().enumerate() {
+        let k = by.first[y];
+        for j in 0..4 {
+            let b = by.value[y][j];
+            for (c, v) in ry.iter().enumerate() {
+                t[(k + j, c)] += b * v;
+            }
+        }
+    }
+    let gy = by.gram().llt(Side::Lower).ok()?;
+    let gx = bx.gram().llt(Side::Lower).ok()?;
+    let left = gy.solve(&t);
+    let right = gx.solve(left.transpose().to_owned());
+    Some(right.transpose().to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bicubic polynomial (degree 3 in x and in y) and its exact derivatives.
+    fn bicubic(x: f64, y: f64) -> [f64; 6] {
+        let (a, b) = (x / 50.0, y / 40.0);
+        let px = [1.0, 0.5, -0.7, 0.3];
+        let py = [2.0, -0.4, 0.6, 0.25];
+        let poly = |c: &[f64; 4], t: f64| c[0] + c[1] * t + c[2] * t * t + c[3] * t * t * t;
+        let d1 = |c: &[f64; 4], t: f64| c[1] + 2.0 * c[2] * t + 3.0 * c[3] * t * t;
+        let d2 = |c: &[f64; 4], t: f64| 2.0 * c[2] + 6.0 * c[3] * t;
+        let (fx, gy) = (poly(&px, a), poly(&py, b));
+        let s = 10.0; // mm of height per unit of the product
+        [
+            s * fx * gy,
+            s * d1(&px, a) / 50.0 * gy,
+            s * fx * d1(&py, b) / 40.0,
+            s * d2(&px, a) / 2500.0 * gy,
+            s * d1(&px, a) / 50.0 * d1(&py, b) / 40.0,
+            s * fx * d2(&py, b) / 1600.0,
+        ]
+    }
+
+    #[test]
+    fn reproduces_a_bicubic_polynomial_and_its_derivatives() {
+        let (w, h) = (97, 83);
+        let z = Grid::from_fn(w, h, |x, y| bicubic(x as f64, y as f64)[0]);
+        let s = BSplineSurface::fit(&z, 7.0).unwrap();
+        let points = [(0.0, 0.0), (13.3, 71.9), (48.0, 41.0), (96.0, 82.0), (60.7, 2.2)];
+        // Each term is compared relative to its largest magnitude over the image, since a
+        // derivative may cross zero at a sample point.
+        let mut scale = [0.0f64; 6];
+        for y in 0..h {
+            for x in 0..w {
+                let v = bicubic(x as f64, y as f64);
+                for k in 0..6 {
+                    scale[k] = scale[k].max(v[k].abs());
+                }
+            }
+        }
+        // Exact up to the round-off of the normal equations (f64 samples).
+        let tol = [1e-9; 6];
+        for &(x, y) in &points {
+            let (got, want) = (s.eval(x, y), bicubic(x, y));
+            for k in 0..6 {
+                let err = (got[k] - want[k]).abs() / scale[k];
+                assert!(
+                    err <= tol[k],
+                    "term {k} at ({x}, {y}): {} vs {} ({err:e})",
+                    got[k],
+                    want[k]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn maps_agree_with_pointwise_evaluation_and_scale_with_pixel_size() {
+        let z = Grid::from_fn(50, 40, |x, y| bicubic(x as f64, y as f64)[0] as f32);
+        let s = BSplineSurface::fit(&z, 6.0).unwrap();
+        let m = s.maps(2.0);
+        let p = s.eval(17.0, 23.0);
+        assert!((m.z[(17, 23)] as f64 - p[0]).abs() < 1e-5);
+        assert!((m.zx[(17, 23)] as f64 - p[1] / 2.0).abs() < 1e-6);
+        assert!((m.zxy[(17, 23)] as f64 - p[4] / 4.0).abs() < 1e-7);
+        assert!((m.zyy[(17, 23)] as f64 - p[5] / 4.0).abs() < 1e-7);
+    }
+
+    #[test]
+    fn weighted_fit_ignores_garbage_in_missing_pixels() {
+        let (w, h) = (64, 48);
+        let mut z = Grid::from_fn(w, h, |x, y| bicubic(x as f64, y as f64)[0] as f32);
+        let mut has = Mask::new(w, h, true);
+        for (x, y) in [(10, 10), (11, 10), (30, 20), (31, 21), (50, 40), (5, 44)] {
+            z[(x, y)] = 1000.0;
+            has[(x, y)] = false;
+        }
+        let p = SurfaceParams { control_spacing_px: 8.0, fill_iterations: 30 };
+        let s = BSplineSurface::fit_weighted(&z, &has, &p).unwrap();
+        let got = s.eval(30.0, 20.0)[0];
+        let want = bicubic(30.0, 20.0)[0];
+        assert!((got - want).abs() < 1e-4 * want.abs(), "{got} vs {want}");
+    }
+
+    #[test]
+    fn too_small_an_image_is_refused() {
+        assert!(BSplineSurface::fit(&Grid::new(3, 9, 0.0f32), 8.0).is_none());
+        assert!(BSplineSurface::fit(&Grid::new(5, 5, 0.0f32), 8.0).is_some());
+    }
+
+    #[test]
+    fn basis_derivatives_match_finite_differences() {
+        for &u in &[0.1, 0.5, 0.9] {
+            let e = 1e-6;
+            let (b0, d0, dd0) = cubic_basis(u);
+            let (b1, d1, _) = cubic_basis(u + e);
+            for i in 0..4 {
+                assert!(((b1[i] - b0[i]) / e - d0[i]).abs() < 1e-5);
+                assert!(((d1[i] - d0[i]) / e - dd0[i]).abs() < 1e-5);
+            }
+        }
+    }
+}

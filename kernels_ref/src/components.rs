@@ -1,0 +1,261 @@
+//! Connected-component labelling, small-component removal and hole filling on a [`Mask`].
+
+use crate::grid::{Grid, Mask};
+
+/// Which neighbours count as touching.
+///
+/// ```
+/// use kernels_ref::components::Connectivity;
+/// assert_ne!(Connectivity::Four, Connectivity::Eight);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Connectivity {
+    /// Edge neighbours only (N, E, S, W).
+    Four,
+    /// Edge and corner neighbours.
+    Eight,
+}
+
+const OFFSETS_4: [(isize, isize); 4] = [(1, 0), (-1, 0), (0, 1), (0, -1)];
+const OFFSETS_8: [(isize, isize); 8] =
+    [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+
+impl Connectivity {
+    fn offsets(self) -> &'static [(isize, isize)] {
+        match self {
+            Connectivity::Four => &OFFSETS_4,
+            Connectivity::Eight => &OFFSETS_8,
+        }
+    }
+}
+
+/// The labelled components of a mask.
+///
+/// ```
+/// use kernels_ref::components::{label_components, Connectivity};
+/// use kernels_ref::grid::Mask;
+/// let m = Mask::from_vec(3, 1, vec![true, false, true]);
+/// let c = label_components(&m, Connectivity::Eight);
+/// assert_eq!(c.labels.data(), &[1, 0, 2]);
+/// assert_eq!(c.sizes, vec![1, 1]);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct Components {
+    /// 0 = background, otherwise `1..=count`, numbered in raster order of each component's
+    /// first pixel.
+    pub labels: Grid<u32>,
+    /// `sizes[l - 1]` = number of pixels with label `l`.
+    pub sizes: Vec<usize>,
+}
+
+impl Components {
+    /// Number of components.
+    ///
+    /// ```
+    /// use kernels_ref::components::{label_components, Connectivity};
+    /// use kernels_ref::grid::Mask;
+    /// let m = Mask::new(2, 2, true);
+    /// assert_eq!(label_components(&m, Connectivity::Four).count(), 1);
+    /// ```
+    pub fn count(&self) -> usize {
+        self.sizes.len()
+    }
+}
+
+/// Labels the connected components of `mask` by flood fill.
+///
+/// Scanning seeds in raster order makes each new label start at the raster-first pixel of its
+/// component, so labels come out in raster order of first pixel.
+///
+/// ```
+/// use kernels_ref::components::{label_components, Connectivity};
+/// use kernels_ref::grid::Mask;
+/// // Two pixels touching only at a corner.
+/// let m = Mask::from_vec(2, 2, vec![true, false, false, true]);
+/// assert_eq!(label_components(&m, Connectivity::Eight).count(), 1);
+/// assert_eq!(label_components(&m, Connectivity::Four).count(), 2);
+/// ```
+pub fn label_components(mask: &Mask, conn: Connectivity) -> Components {
+    let (w, h) = (mask.width(), mask.height());
+    let mut labels = Grid::new(w, h, 0u32);
+    let mut sizes = Vec::new();
+    let mut stack = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            if !mask[(x, y)] || labels[(x, y)] != 0 {
+                continue;
+            }
+            let label = sizes.len() as u32 + 1;
+            labels[(x, y)] = label;
+            stack.push((x, y));
+            let mut size = 0;
+            while let Some((cx, cy)) = stack.pop() {
+                size += 1;
+                for &(dx, dy) in conn.offsets() {
+                    let (nx, ny) = (cx as isize + dx, cy as isize + dy);
+                    if mask.get_signed(nx, ny) == Some(&true) {
+                        let (nx, ny) = (nx as usize, ny as usize);
+                        if labels[(nx, ny)] == 0 {
+                            labels[(nx, ny)] = label;
+                            stack.push((nx, ny));
+                        }
+                    }
+                }
+            }
+            sizes.push(size);
+        }
+    }
+    Components { labels, sizes }
+}
+
+/// Keeps only the components of at least `min_area` pixels.
+///
+/// ```
+/// use kernels_ref::components::{remove_small_components, Connectivity};
+/// use kernels_ref::grid::Mask;
+/// let m = Mask::from_vec(4, 1, vec![true, false, true, true]);
+/// let kept = remove_small_components(&m, 2, Connectivity::Four);
+/// assert_eq!(kept.data(), &[false, false, true, true]);
+/// ```
+pub fn remove_small_components(mask: &Mask, min_area: usize, conn: Connectivity) -> Mask {
+    let comps = label_components(mask, conn);
+    comps.labels.map(|&l| l != 0 && comps.sizes[l as usize - 1] >= min_area)
+}
+
+/// Fills holes: background regions (4-connected) that do not reach the image border become set.
+///
+/// The background is taken 4-connected because that is the dual of an 8-connected foreground:
+/// a diagonal chain of set pixels then closes a hole, just as it connects the foreground.
+///
+/// ```
+/// use kernels_ref::components::fill_holes;
+/// use kernels_ref::grid::Mask;
+/// let mut ring = Mask::new(3, 3, true);
+/// ring[(1, 1)] = false;
+/// assert_eq!(fill_holes(&ring), Mask::new(3, 3, true));
+/// ```
+pub fn fill_holes(mask: &Mask) -> Mask {
+    let background = mask.map(|&b| !b);
+    let comps = label_components(&background, Connectivity::Four);
+    let (w, h) = (mask.width(), mask.height());
+    let mut touches_border = vec![false; comps.count()];
+    for y in 0..h {
+        for x in 0..w {
+            let l = comps.labels[(x, y)];
+            let on_border = x == 0 || y == 0 || x + 1 == w || y + 1 == h;
+            if l != 0 && on_border {
+                touches_border[l as usize - 1] = true;
+            }
+        }
+    }
+    comps.labels.map(|&l| l == 0 || !touches_border[l as usize - 1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn mask_from(rows: &[&str]) -> Mask {
+        let h = rows.len();
+        let w = rows.first().map_or(0, |r| r.len());
+        Mask::from_fn(w, h, |x, y| rows[y].as_bytes()[x] == b'#')
+    }
+
+    #[test]
+    fn diagonal_blobs_join_only_with_eight() {
+        let m = mask_from(&["##..", "##..", "..##", "..##"]);
+        assert_eq!(label_components(&m, Connectivity::Eight).count(), 1);
+        let four = label_components(&m, Connectivity::Four);
+        assert_eq!(four.count(), 2);
+        assert_eq!(four.sizes, vec![4, 4]);
+        assert_eq!(four.labels[(0, 0)], 1);
+        assert_eq!(four.labels[(3, 3)], 2);
+    }
+
+    #[test]
+    fn labels_follow_raster_order_of_first_pixel() {
+        // The right blob's first pixel (3, 0) comes before the left blob's (0, 1).
+        let m = mask_from(&["...#", "#..#", "#..."]);
+        let c = label_components(&m, Connectivity::Eight);
+        assert_eq!(c.labels[(3, 0)], 1);
+        assert_eq!(c.labels[(0, 1)], 2);
+    }
+
+    #[test]
+    fn empty_and_zero_sized_masks() {
+        let c = label_components(&Mask::new(0, 0, false), Connectivity::Eight);
+        assert_eq!(c.count(), 0);
+        assert_eq!(fill_holes(&Mask::new(0, 3, false)).len(), 0);
+        let c = label_components(&Mask::new(3, 2, false), Connectivity::Four);
+        assert_eq!(c.count(), 0);
+        assert!(c.labels.data().iter().all(|&l| l == 0));
+    }
+
+    #[test]
+    fn ring_hole_is_filled() {
+        let m = mask_from(&[".....", ".###.", ".#.#.", ".###.", "....."]);
+        let filled = fill_holes(&m);
+        assert!(filled[(2, 2)]);
+        assert_eq!(filled.count(), 9);
+    }
+
+    #[test]
+    fn diagonal_ring_closes_hole() {
+        let m = mask_from(&[".#.", "#.#", ".#."]);
+        assert!(fill_holes(&m)[(1, 1)]);
+    }
+
+    #[test]
+    fn u_open_to_border_is_not_filled() {
+        let m = mask_from(&["#.#", "#.#", "###"]);
+        assert_eq!(fill_holes(&m), m);
+    }
+
+    #[test]
+    fn remove_small_keeps_large() {
+        let m = mask_from(&["#..##", "...##", "#...."]);
+        let kept = remove_small_components(&m, 2, Connectivity::Eight);
+        assert_eq!(kept, mask_from(&["...##", "...##", "....."]));
+        assert_eq!(remove_small_components(&m, 0, Connectivity::Eight), m);
+    }
+
+    fn arb_mask() -> impl Strategy<Value = Mask> {
+        (1usize..20, 1usize..20, 0.0f64..1.0).prop_flat_map(|(w, h, p)| {
+            proptest::collection::vec(proptest::bool::weighted(p), w * h)
+                .prop_map(move |v| Mask::from_vec(w, h, v))
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn sizes_sum_to_count_and_labels_are_consistent(m in arb_mask()) {
+            for conn in [Connectivity::Four, Connectivity::Eight] {
+                let c = label_components(&m, conn);
+                prop_assert_eq!(c.sizes.iter().sum::<usize>(), m.count());
+                prop_assert!(c.sizes.iter().all(|&s| s > 0));
+                for y in 0..m.height() {
+                    for x in 0..m.width() {
+                        let l = c.labels[(x, y)];
+                        prop_assert_eq!(l != 0, m[(x, y)]);
+                        prop_assert!(l as usize <= c.count());
+                        // Touching set pixels share a label.
+                        for &(dx, dy) in conn.offsets() {
+                            let n = c.labels.get_signed(x as isize + dx, y as isize + dy);
+                            if let (true, Some(&nl)) = (l != 0, n) {
+                                prop_assert!(nl == 0 || nl == l);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn fill_holes_is_superset_and_idempotent(m in arb_mask()) {
+            let f = fill_holes(&m);
+            prop_assert!(m.data().iter().zip(f.data()).all(|(&a, &b)| !a || b));
+            prop_assert_eq!(fill_holes(&f), f);
+        }
+    }
+}

@@ -1,0 +1,360 @@
+//! Exact Euclidean distance transform with the nearest feature pixel (TSD widths: for each ridge
+//! pixel, the distance to its nearest wrinkle-contour pixel).
+//!
+//! Algorithm: Felzenszwalb & Huttenlocher, "Distance Transforms of Sampled Functions" (Theory of
+//! Computing, 2012), the separable lower envelope of parabolas. Pass 1 runs down every column
+//! and finds the nearest feature row; pass 2 runs along every row over the squared column
+//! distances, taking the lower envelope of the parabolas `f(q) + (x - q)^2` and carrying its
+//! argmin. Each pass is `O(w * h)` and parallel over columns / rows.
+//!
+//! All arithmetic is in `i64`, with parabola intersections kept as exact fractions, so the
+//! distances and the nearest pixels are exact (no rounding can pick a farther parabola) for any
+//! image up to 8192x8192 and well beyond.
+
+use crate::grid::{Grid, Mask};
+use rayon::prelude::*;
+
+/// Squared distance to, and index of, the nearest feature pixel of every pixel.
+///
+/// ```
+/// use kernels_ref::distance_transform::nearest_feature;
+/// use kernels_ref::grid::Mask;
+/// let m = Mask::from_vec(3, 1, vec![true, false, false]);
+/// let nf = nearest_feature(&m);
+/// assert_eq!(nf.dist2.data(), &[0.0, 1.0, 4.0]);
+/// assert_eq!(nf.nearest.data(), &[0, 0, 0]);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct NearestFeature {
+    /// Squared Euclidean distance in px^2; `f32::INFINITY` where the mask has no feature at all.
+    /// Squared distances are integers, so this is exact up to 2^24 px^2 (distances below 4096 px);
+    /// above that it is the nearest `f32`. Use [`NearestFeature::distance`] or `nearest` for
+    /// exact geometry on huge images.
+    pub dist2: Grid<f32>,
+    /// Linear index `y * width + x` of a nearest feature pixel (ties broken arbitrarily but
+    /// deterministically); `u32::MAX` where there is no feature.
+    pub nearest: Grid<u32>,
+}
+
+impl NearestFeature {
+    /// Euclidean distance (px) from `(x, y)` to its nearest feature; `f32::INFINITY` when there
+    /// is none or `(x, y)` is outside the grid.
+    ///
+    /// ```
+    /// use kernels_ref::distance_transform::nearest_feature;
+    /// use kernels_ref::grid::Mask;
+    /// let mut m = Mask::new(4, 5, false);
+    /// m[(0, 0)] = true;
+    /// assert_eq!(nearest_feature(&m).distance(3, 4), 5.0);
+    /// ```
+    pub fn distance(&self, x: usize, y: usize) -> f32 {
+        match self.nearest_xy(x, y) {
+            // From the integer offsets rather than `dist2`, which may be rounded on huge images.
+            Some((fx, fy)) => {
+                let dx = fx.abs_diff(x) as f64;
+                let dy = fy.abs_diff(y) as f64;
+                (dx * dx + dy * dy).sqrt() as f32
+            }
+            None => f32::INFINITY,
+        }
+    }
+
+    /// `(x, y)` of the nearest feature pixel of `(x, y)`; `None` when the mask has no feature or
+    /// `(x, y)` is outside the grid.
+    ///
+    /// ```
+    /// use kernels_ref::distance_transform::nearest_feature;
+    /// use kernels_ref::grid::Mask;
+    /// let mut m = Mask::new(3, 3, false);
+    /// m[(2, 1)] = true;
+    /// let nf = nearest_feature(&m);
+    /// assert_eq!(nf.nearest_xy(0, 0), Some((2, 1)));
+    /// assert_eq!(nearest_feature(&Mask::new(3, 3, false)).nearest_xy(0, 0), None);
+    /// ```
+    pub fn nearest_xy(&self, x: usize, y: usize) -> Option<(usize, usize)> {
+        let &idx = self.nearest.get(x, y)?;
+        if idx == u32::MAX {
+            return None;
+        }
+        let w = self.nearest.width();
+        Some((idx as usize % w, idx as usize / w))
+    }
+}
+
+/// Exact Euclidean distance transform of `features` (Felzenszwalb & Huttenlocher 2012), with a
+/// nearest feature pixel for every pixel. Linear indices are `u32`, so images must have fewer
+/// than `u32::MAX` pixels.
+///
+/// ```
+/// use kernels_ref::distance_transform::nearest_feature;
+/// use kernels_ref::grid::Mask;
+/// let mut m = Mask::new(3, 3, false);
+/// m[(1, 1)] = true;
+/// let nf = nearest_feature(&m);
+/// assert_eq!(nf.dist2.data(), &[2.0, 1.0, 2.0, 1.0, 0.0, 1.0, 2.0, 1.0, 2.0]);
+/// assert!(nf.nearest.data().iter().all(|&i| i == 4));
+/// ```
+pub fn nearest_feature(features: &Mask) -> NearestFeature {
+    let (w, h) = (features.width(), features.height());
+    let mut dist2 = Grid::new(w, h, f32::INFINITY);
+    let mut nearest = Grid::new(w, h, u32::MAX);
+    if w == 0 || h == 0 {
+        // `par_chunks_mut(0)` would panic; an empty image has nothing to compute.
+        return NearestFeature { dist2, nearest };
+    }
+
+    // Pass 1: columns are strided in a row-major grid, so each task gathers one column.
+    let column_rows: Vec<Vec<Option<usize>>> =
+        (0..w).into_par_iter().map(|x| nearest_row_in_column(features, x)).collect();
+
+    // Pass 2: one row per task, over the column results.
+    dist2
+        .data_mut()
+        .par_chunks_mut(w)
+        .zip(nearest.data_mut().par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (d_row, n_row))| {
+            // f(q) = squared vertical distance from (q, y) to the nearest feature of column q.
+            let f: Vec<Option<i64>> = column_rows
+                .iter()
+                .map(|col| col[y].map(|r| square(r.abs_diff(y) as i64)))
+                .collect();
+            for (x, q) in lower_envelope_argmin(&f).into_iter().enumerate() {
+                if let (Some(q), Some(r)) = (q, q.and_then(|q| column_rows[q][y])) {
+                    let d2 = square(r.abs_diff(y) as i64) + square(x.abs_diff(q) as i64);
+                    d_row[x] = d2 as f32;
+                    n_row[x] = (r * w + q) as u32;
+                }
+            }
+        });
+    NearestFeature { dist2, nearest }
+}
+
+fn square(v: i64) -> i64 {
+    v * v
+}
+
+/// For each row `y`, the row of the nearest feature pixel in column `x` (`None`: empty column).
+fn nearest_row_in_column(features: &Mask, x: usize) -> Vec<Option<usize>> {
+    let h = features.height();
+    let mut rows = vec![None; h];
+    // Forward sweep: nearest feature at or above; backward sweep: keep whichever is closer.
+    let mut last = None;
+    for (y, slot) in rows.iter_mut().enumerate() {
+        if features[(x, y)] {
+            last = Some(y);
+        }
+        *slot = last;
+    }
+    let mut next = None;
+    for y in (0..h).rev() {
+        if features[(x, y)] {
+            next = Some(y);
+        }
+        if let Some(n) = next {
+            if rows[y].is_none_or(|above| n - y < y - above) {
+                rows[y] = Some(n);
+            }
+        }
+    }
+    rows
+}
+
+/// An exact fraction `num / den` with `den > 0`: where two parabolas intersect.
+#[derive(Clone, Copy, Debug)]
+struct Ratio {
+    num: i64,
+    den: i64,
+}
+
+impl Ratio {
+    /// Abscissa where `fp + (x - p)^2 == fq + (x - q)^2`, for `p < q`.
+    fn intersection(p: usize, fp: i64, q: usize, fq: i64) -> Ratio {
+        let (p, q) = (p as i64, q as i64);
+        Ratio { num: (fq + q * q) - (fp + p * p), den: 2 * (q - p) }
+    }
+
+    fn le(self, other: Ratio) -> bool {
+        // Cross-multiplication stays far inside i64: |num| < 3 * n^2 and den < 2 * n.
+        self.num * other.den <= other.num * self.den
+    }
+
+    fn lt_int(self, x: i64) -> bool {
+        self.num < x * self.den
+    }
+}
+
+/// 1-D step of Felzenszwalb & Huttenlocher: for each `x`, the `q` minimising
+/// `f[q] + (x - q)^2` over the defined `f[q]`; `None` everywhere when no `f[q]` is defined.
+fn lower_envelope_argmin(f: &[Option<i64>]) -> Vec<Option<usize>> {
+    // Parabolas (vertex, height) in the envelope, left to right; `starts[k]` is where
+    // `envelope[k + 1]` becomes the lowest (the first one is lowest from -infinity).
+    let mut envelope: Vec<(usize, i64)> = Vec::new();
+    let mut starts: Vec<Ratio> = Vec::new();
+    for (q, fq) in f.iter().enumerate().filter_map(|(q, fq)| fq.map(|v| (q, v))) {
+        while let Some(&(p, fp)) = envelope.last() {
+            let s = Ratio::intersection(p, fp, q, fq);
+            match starts.last() {
+                // The new parabola undercuts the last one everywhere it was lowest: drop it.
+                Some(&z) if s.le(z) => {
+                    envelope.pop();
+                    starts.pop();
+                }
+                _ => {
+                    starts.push(s);
+                    break;
+                }
+            }
+        }
+        envelope.push((q, fq));
+    }
+    if envelope.is_empty() {
+        return vec![None; f.len()];
+    }
+    let mut k = 0;
+    (0..f.len())
+        .map(|x| {
+            while k < starts.len() && starts[k].lt_int(x as i64) {
+                k += 1;
+            }
+            Some(envelope[k].0)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Brute-force squared distance to the nearest feature (`None`: no feature).
+    fn brute_min(m: &Mask, x: usize, y: usize) -> Option<i64> {
+        let mut best = None;
+        for fy in 0..m.height() {
+            for fx in 0..m.width() {
+                if m[(fx, fy)] {
+                    let d = square(fx.abs_diff(x) as i64) + square(fy.abs_diff(y) as i64);
+                    best = Some(best.map_or(d, |b: i64| b.min(d)));
+                }
+            }
+        }
+        best
+    }
+
+    fn check_against_brute_force(m: &Mask) -> Result<(), TestCaseError> {
+        let nf = nearest_feature(m);
+        prop_assert!(nf.dist2.same_shape(m) && nf.nearest.same_shape(m));
+        for y in 0..m.height() {
+            for x in 0..m.width() {
+                match brute_min(m, x, y) {
+                    None => {
+                        prop_assert_eq!(nf.dist2[(x, y)], f32::INFINITY);
+                        prop_assert_eq!(nf.nearest[(x, y)], u32::MAX);
+                        prop_assert_eq!(nf.nearest_xy(x, y), None);
+                        prop_assert_eq!(nf.distance(x, y), f32::INFINITY);
+                    }
+                    Some(d) => {
+                        prop_assert_eq!(nf.dist2[(x, y)], d as f32);
+                        let (fx, fy) = nf.nearest_xy(x, y).expect("a nearest feature");
+                        prop_assert!(m[(fx, fy)]);
+                        let nd = square(fx.abs_diff(x) as i64) + square(fy.abs_diff(y) as i64);
+                        prop_assert_eq!(nd, d);
+                        prop_assert_eq!(nf.distance(x, y), (d as f64).sqrt() as f32);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn arb_sparse_mask() -> impl Strategy<Value = Mask> {
+        (1usize..40, 1usize..40, 0.0f64..0.2).prop_flat_map(|(w, h, p)| {
+            proptest::collection::vec(proptest::bool::weighted(p), w * h)
+                .prop_map(move |v| Mask::from_vec(w, h, v))
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn matches_brute_force_on_sparse_masks(m in arb_sparse_mask()) {
+            check_against_brute_force(&m)?;
+        }
+
+        #[test]
+        fn matches_brute_force_on_single_pixel(
+            (w, h, x, y) in (1usize..40, 1usize..40)
+                .prop_flat_map(|(w, h)| (Just(w), Just(h), 0..w, 0..h))
+        ) {
+            let mut m = Mask::new(w, h, false);
+            m[(x, y)] = true;
+            check_against_brute_force(&m)?;
+            let nf = nearest_feature(&m);
+            prop_assert!(nf.nearest.data().iter().all(|&i| i as usize == y * w + x));
+        }
+    }
+
+    #[test]
+    fn empty_masks_have_no_feature() {
+        for (w, h) in [(0, 0), (0, 5), (5, 0), (1, 1), (7, 3)] {
+            let nf = nearest_feature(&Mask::new(w, h, false));
+            assert_eq!(nf.dist2.width(), w);
+            assert_eq!(nf.dist2.height(), h);
+            assert!(nf.dist2.data().iter().all(|d| d.is_infinite()));
+            assert!(nf.nearest.data().iter().all(|&i| i == u32::MAX));
+        }
+    }
+
+    #[test]
+    fn hand_case_two_features() {
+        // Features at (0, 0) and (4, 2) in a 5x3 image.
+        let mut m = Mask::new(5, 3, false);
+        m[(0, 0)] = true;
+        m[(4, 2)] = true;
+        let nf = nearest_feature(&m);
+        #[rustfmt::skip]
+        let expected = [
+            0.0, 1.0, 4.0, 5.0, 4.0,
+            1.0, 2.0, 5.0, 2.0, 1.0,
+            4.0, 5.0, 4.0, 1.0, 0.0,
+        ];
+        assert_eq!(nf.dist2.data(), &expected);
+        assert_eq!(nf.nearest_xy(1, 1), Some((0, 0)));
+        assert_eq!(nf.nearest_xy(3, 1), Some((4, 2)));
+        assert_eq!(nf.nearest_xy(4, 0), Some((4, 2)));
+        assert_eq!(nf.distance(3, 0), 5.0f32.sqrt());
+    }
+
+    #[test]
+    fn wide_image_stays_exact() {
+        // 8192 px wide: the squared distance exceeds f32's exact integers, the geometry does not.
+        let mut m = Mask::new(8192, 2, false);
+        m[(0, 0)] = true;
+        let nf = nearest_feature(&m);
+        assert_eq!(nf.nearest_xy(8191, 1), Some((0, 0)));
+        let d2 = 8191i64 * 8191 + 1;
+        assert_eq!(nf.dist2[(8191, 1)], d2 as f32);
+        assert_eq!(nf.distance(8191, 1), (d2 as f64).sqrt() as f32);
+    }
+
+    #[test]
+    fn envelope_handles_gaps_drops_and_ties() {
+        let cases: [&[Option<i64>]; 3] = [
+            // A gap, and a parabola (q = 3) that the one at q = 5 undercuts and drops.
+            &[Some(0), None, Some(3), Some(8), None, Some(1)],
+            // Exact ties at x = 1 and x = 3 (equal parabolas two apart).
+            &[Some(0), None, Some(0), None, Some(0)],
+            &[None, None],
+        ];
+        for f in cases {
+            for (x, q) in lower_envelope_argmin(f).iter().enumerate() {
+                let best = f
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(p, fp)| fp.map(|fp| fp + square(x as i64 - p as i64)))
+                    .min();
+                let got = q.map(|q| f[q].unwrap() + square(x as i64 - q as i64));
+                assert_eq!(got, best, "f = {f:?}, x = {x}");
+            }
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! A dense row-major 2-D raster, the one image type every stage passes around.
+
+/// Row-major image of `width * height` values; `(x, y)` with `y` pointing down.
+///
+/// ```
+/// use kernels_ref::grid::Grid;
+/// let mut g = Grid::new(3, 2, 0.0f32);
+/// g[(2, 1)] = 5.0;
+/// assert_eq!(g.data()[5], 5.0);
+/// assert_eq!(g.get(3, 0), None);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid<T> {
+    width: usize,
+    height: usize,
+    data: Vec<T>,
+}
+
+impl<T: Clone> Grid<T> {
+    /// A grid filled with `value`.
+    pub fn new(width: usize, height: usize, value: T) -> Self {
+        Grid { width, height, data: vec![value; width * height] }
+    }
+
+    /// The value at `(x, y)`, or `None` outside the grid (signed, so neighbour offsets are easy).
+    pub fn get_signed(&self, x: isize, y: isize) -> Option<&T> {
+        if x < 0 || y < 0 || x as usize >= self.width || y as usize >= self.height {
+            None
+        } else {
+            Some(&self.data[y as usize * self.width + x as usize])
+        }
+    }
+
+    /// Applies `f` to every value, keeping the shape.
+    pub fn map<U, F: Fn(&T) -> U>(&self, f: F) -> Grid<U> {
+        Grid { width: self.width, height: self.height, data: self.data.iter().map(f).collect() }
+    }
+}
+
+impl<T> Grid<T> {
+    /// Wraps `data` (row-major); panics if its length is not `width * height`, a programming error.
+    pub fn from_vec(width: usize, height: usize, data: Vec<T>) -> Self {
+        assert_eq!(data.len(), width * height, "grid data length must be width * height");
+        Grid { width, height, data }
+    }
+
+    /// A grid whose value at `(x, y)` is `f(x, y)`.
+    pub fn from_fn<F: FnMut(usize, usize) -> T>(width: usize, height: usize, mut f: F) -> Self {
+        let mut data = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                data.push(f(x, y));
+            }
+        }
+        Grid { width, height, data }
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    pub fn data(&self) -> &[T] {
+        &self.data
+    }
+
+    pub fn data_mut(&mut self) -> &mut [T] {
+        &mut self.data
+    }
+
+    pub fn into_vec(self) -> Vec<T> {
+        self.data
+    }
+
+    /// The value at `(x, y)`, or `None` outside the grid.
+    pub fn get(&self, x: usize, y: usize) -> Option<&T> {
+        if x < self.width && y < self.height {
+            Some(&self.data[y * self.width + x])
+        } else {
+            None
+        }
+    }
+
+    /// Row `y` as a slice.
+    pub fn row(&self, y: usize) -> &[T] {
+        &self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    /// Row `y` as a mutable slice.
+    pub fn row_mut(&mut self, y: usize) -> &mut [T] {
+        &mut self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    /// Same shape as `other`?
+    pub fn same_shape<U>(&self, other: &Grid<U>) -> bool {
+        self.width == other.width && self.height == other.height
+    }
+}
+
+impl<T> std::ops::Index<(usize, usize)> for Grid<T> {
+    type Output = T;
+    fn index(&self, (x, y): (usize, usize)) -> &T {
+        debug_assert!(x < self.width && y < self.height);
+        &self.data[y * self.width + x]
+    }
+}
+
+impl<T> std::ops::IndexMut<(usize, usize)> for Grid<T> {
+    fn index_mut(&mut self, (x, y): (usize, usize)) -> &mut T {
+        debug_assert!(x < self.width && y < self.height);
+        &mut self.data[y * self.width + x]
+    }
+}
+
+/// A boolean region (garment, table, valid pixels...).
+pub type Mask = Grid<bool>;
+
+impl Mask {
+    /// Number of `true` pixels.
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|&&b| b).count()
+    }
+}

@@ -1,0 +1,315 @@
+//! Table plane: a robust plane fit to the table's 3-D points and the height map above it.
+//!
+//! Pixels are back-projected with pinhole intrinsics, so a tilted table is an exact plane even
+//! though its depth is not linear in the pixel coordinates. The fit is RANSAC (seeded) on a
+//! subsample of the candidate pixels, then total-least-squares refits on the inliers of all
+//! candidate pixels; the inlier set is recomputed after each refit.
+
+use crate::grid::{Grid, Mask};
+use crate::rng::SplitMix64;
+use faer::Mat;
+use rayon::prelude::*;
+
+/// Pinhole intrinsics in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// A camera with a 58 degree horizontal field of view (ASUS Xtion, Kinect v1 class) and the
+    /// principal point at the image centre: used when the caller knows nothing better.
+    pub fn default_for(width: usize, height: usize) -> Self {
+        let f = width as f64 / (2.0 * (29.0f64).to_radians().tan());
+        Intrinsics { fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+    }
+
+    /// Camera-frame point (mm) of pixel `(u, v)` at depth `z` mm.
+    pub fn backproject(&self, u: f64, v: f64, z: f64) -> [f64; 3] {
+        [(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z]
+    }
+}
+
+/// The plane `normal . p = offset`, `normal` a unit vector pointing toward the camera
+/// (negative z), so that `normal . p - offset` is the height above the table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
+    pub normal: [f64; 3],
+    pub offset: f64,
+}
+
+impl Plane {
+    /// Signed distance of `p` from the plane, positive toward the camera.
+    ///
+    /// ```
+    /// use kernels_ref::plane::Plane;
+    /// let table = Plane { normal: [0.0, 0.0, -1.0], offset: -1000.0 };
+    /// assert_eq!(table.height_of([5.0, 5.0, 990.0]), 10.0);
+    /// ```
+    pub fn height_of(&self, p: [f64; 3]) -> f64 {
+        dot(self.normal, p) - self.offset
+    }
+
+    /// The plane through three points, oriented toward the camera; `None` if they are collinear.
+    pub fn through(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Option<Plane> {
+        let n = cross(sub(b, a), sub(c, a));
+        let len = dot(n, n).sqrt();
+        if len < 1e-9 {
+            return None;
+        }
+        Some(Plane::oriented([n[0] / len, n[1] / len, n[2] / len], a))
+    }
+
+    fn oriented(n: [f64; 3], point: [f64; 3]) -> Plane {
+        let n = if n[2] > 0.0 { [-n[0], -n[1], -n[2]] } else { n };
+        Plane { normal: n, offset: dot(n, point) }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlaneParams {
+    /// RANSAC hypotheses.
+    pub ransac_iterations: usize,
+    /// A point is an inlier when its distance to the plane is below this (mm).
+    pub inlier_threshold_mm: f64,
+    /// Candidate pixels RANSAC scores each hypothesis on (an evenly strided subsample).
+    pub max_samples: usize,
+    /// Total-least-squares refits on the inliers after RANSAC.
+    pub refinements: usize,
+    pub seed: u64,
+}
+
+impl Default for PlaneParams {
+    fn default() -> Self {
+        PlaneParams {
+            ransac_iterations: 256,
+            inlier_threshold_mm: 5.0,
+            max_samples: 20_000,
+            refinements: 3,
+            seed: 0,
+        }
+    }
+}
+
+impl PlaneParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.ransac_iterations == 0 {
+            return Err("plane.ransac_iterations must be at least 1".into());
+        }
+        if !(self.inlier_threshold_mm.is_finite() && self.inlier_threshold_mm > 0.0) {
+            return Err("plane.inlier_threshold_mm must be a positive number".into());
+        }
+        if self.max_samples < 3 {
+            return Err("plane.max_samples must be at least 3".into());
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneFit {
+    pub plane: Plane,
+    /// Root mean square distance of the inliers from the plane (mm).
+    pub rms_mm: f64,
+    pub inliers: usize,
+}
+
+/// Fits the table plane to the candidate pixels (finite depth and `candidates` true).
+/// `None` when fewer than three candidates exist or they are all collinear.
+pub fn fit_table_plane(
+    depth: &Grid<f32>,
+    candidates: &Mask,
+    cam: &Intrinsics,
+    p: &PlaneParams,
+) -> Option<PlaneFit> {
+    let points = candidate_points(depth, candidates, cam);
+    if points.len() < 3 {
+        return None;
+    }
+    let stride = points.len().div_ceil(p.max_samples).max(1);
+    let sample: Vec<[f64; 3]> = points.iter().step_by(stride).copied().collect();
+    let mut rng = SplitMix64::new(p.seed);
+    let mut best: Option<(usize, Plane)> = None;
+    for _ in 0..p.ransac_iterations {
+        let tri = [0; 3].map(|_| sample[rng.below(sample.len())]);
+        let Some(h) = Plane::through(tri[0], tri[1], tri[2]) else { continue };
+        let score =
+            sample.iter().filter(|&&q| h.height_of(q).abs() < p.inlier_threshold_mm).count();
+        if best.is_none_or(|(s, _)| score > s) {
+            best = Some((score, h));
+        }
+    }
+    let (_, mut plane) = best?;
+    for _ in 0..p.refinements {
+        let inliers: Vec<[f64; 3]> = points
+            .par_iter()
+            .filter(|&&q| plane.height_of(q).abs() < p.inlier_threshold_mm)
+            .copied()
+            .collect();
+        match total_least_squares(&inliers) {
+            Some(refit) => plane = refit,
+            None => break,
+        }
+    }
+    // Collected then summed in order: a parallel float reduction would vary with scheduling.
+    let inlier_sq: Vec<f64> = points
+        .par_iter()
+        .map(|&q| plane.height_of(q))
+        .filter(|d| d.abs() < p.inlier_threshold_mm)
+        .map(|d| d * d)
+        .collect();
+    let (n, sq) = (inlier_sq.len(), inlier_sq.iter().sum::<f64>());
+    let rms_mm = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
+    Some(PlaneFit { plane, rms_mm, inliers: n })
+}
+
+/// Height (mm) above `plane` of every pixel; NaN where the depth is not finite.
+pub fn height_above_plane(depth: &Grid<f32>, plane: &Plane, cam: &Intrinsics) -> Grid<f32> {
+    let w = depth.width();
+    let mut out = Grid::new(w, depth.height(), f32::NAN);
+    out.data_mut().par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+        for (x, h) in row.iter_mut().enumerate() {
+            let z = depth[(x, y)];
+            if z.is_finite() {
+                *h = plane.height_of(cam.backproject(x as f64, y as f64, z as f64)) as f32;
+            }
+        }
+    });
+    out
+}
+
+fn candidate_points(depth: &Grid<f32>, candidates: &Mask, cam: &Intrinsics) -> Vec<[f64; 3]> {
+    let w = depth.width();
+    (0..depth.height())
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (0..w).filter_map(move |x| {
+                let z = depth[(x, y)];
+                (candidates[(x, y)] && z.is_finite())
+                    .then(|| cam.backproject(x as f64, y as f64, z as f64))
+            })
+        })
+        .collect()
+}
+
+/// The plane minimising the sum of squared perpendicular distances: through the centroid,
+/// normal along the covariance's smallest eigenvector.
+fn total_least_squares(points: &[[f64; 3]]) -> Option<Plane> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mut c = [0.0; 3];
+    for q in points {
+        for k in 0..3 {
+            c[k] += q[k] / n;
+        }
+    }
+    let mut cov = Mat::<f64>::zeros(3, 3);
+    for q in points {
+        let d = sub(*q, c);
+        for i in 0..3 {
+            for j in 0..3 {
+                cov[(i, j)] += d[i] * d[j];
+            }
+        }
+    }
+    let eig = cov.self_adjoint_eigen(faer::Side::Lower).ok()?;
+    let u = eig.U();
+    let normal = [u[(0, 0)], u[(1, 0)], u[(2, 0)]];
+    let len = dot(normal, normal).sqrt();
+    if !(len > 0.0) {
+        return None;
+    }
+    Some(Plane::oriented(normal.map(|v| v / len), c))
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Depth of a tilted table plane seen through `cam`, with a box-shaped bump of `bump` mm.
+    fn tilted_scene(cam: &Intrinsics, w: usize, h: usize, bump: f64) -> (Grid<f32>, Plane) {
+        let n = {
+            let v = [0.2, -0.3, -1.0];
+            let l = dot(v, v).sqrt();
+            v.map(|c| c / l)
+        };
+        let plane = Plane { normal: n, offset: dot(n, [0.0, 0.0, 1000.0]) };
+        let depth = Grid::from_fn(w, h, |x, y| {
+            // Ray r(t) = t * (x', y', 1); intersect n . r = offset + height.
+            let ray = [(x as f64 - cam.cx) / cam.fx, (y as f64 - cam.cy) / cam.fy, 1.0];
+            let lift = if x > w / 3 && x < w / 2 && y > h / 3 && y < h / 2 { bump } else { 0.0 };
+            ((plane.offset + lift) / dot(n, ray)) as f32
+        });
+        (depth, plane)
+    }
+
+    #[test]
+    fn recovers_a_tilted_plane_under_perspective_and_ignores_a_bump() {
+        let cam = Intrinsics::default_for(160, 120);
+        let (depth, truth) = tilted_scene(&cam, 160, 120, 40.0);
+        let all = Mask::new(160, 120, true);
+        let fit = fit_table_plane(&depth, &all, &cam, &PlaneParams::default()).unwrap();
+        for k in 0..3 {
+            assert!((fit.plane.normal[k] - truth.normal[k]).abs() < 1e-6);
+        }
+        assert!((fit.plane.offset - truth.offset).abs() < 1e-3);
+        assert!(fit.rms_mm < 1e-3);
+        let heights = height_above_plane(&depth, &fit.plane, &cam);
+        assert!((heights[(60, 50)] - 40.0).abs() < 1e-2, "{}", heights[(60, 50)]);
+        assert!(heights[(5, 5)].abs() < 1e-2);
+    }
+
+    #[test]
+    fn invalid_depth_gives_nan_height_and_is_not_fitted() {
+        let cam = Intrinsics::default_for(40, 30);
+        let mut depth = Grid::new(40, 30, 800.0f32);
+        depth[(3, 3)] = f32::NAN;
+        let fit = fit_table_plane(&depth, &Mask::new(40, 30, true), &cam, &PlaneParams::default())
+            .unwrap();
+        assert_eq!(fit.inliers, 40 * 30 - 1);
+        let heights = height_above_plane(&depth, &fit.plane, &cam);
+        assert!(heights[(3, 3)].is_nan());
+        assert!(heights[(4, 4)].abs() < 1e-3);
+    }
+
+    #[test]
+    fn too_few_points_give_none() {
+        let cam = Intrinsics::default_for(4, 4);
+        let depth = Grid::new(4, 4, f32::NAN);
+        assert!(fit_table_plane(&depth, &Mask::new(4, 4, true), &cam, &PlaneParams::default())
+            .is_none());
+    }
+
+    #[test]
+    fn the_fit_is_deterministic_for_a_seed() {
+        let cam = Intrinsics::default_for(80, 60);
+        let (mut depth, _) = tilted_scene(&cam, 80, 60, 30.0);
+        let mut rng = SplitMix64::new(1);
+        for v in depth.data_mut() {
+            *v += (rng.next_f64() as f32 - 0.5) * 4.0;
+        }
+        let all = Mask::new(80, 60, true);
+        let a = fit_table_plane(&depth, &all, &cam, &PlaneParams::default()).unwrap();
+        let b = fit_table_plane(&depth, &all, &cam, &PlaneParams::default()).unwrap();
+        assert_eq!(a, b);
+    }
+}

@@ -1,0 +1,150 @@
+//! Ridges: crests of the wrinkles, from multi-scale thresholds of the ridge curvature.
+//!
+//! The ridge strength is `-k2`, the largest curvature of the negated surface (a crest bends
+//! down across itself). Level `l` measures it on the B-spline fit with control spacing
+//! `spacing * scale_factor^l` — the same smoothing as fitting an image downscaled by
+//! `scale_factor^l`, without resampling — and keeps pixels above `thresholds[l]`. The levels
+//! are OR-ed, kept where the (majority-filtered) shape-index class is one of `classes` (ridge,
+//! dome) and inside the garment, then thinned to one pixel with Guo-Hall.
+//!
+//! Thresholds are in 1/mm. The authors' 0.05 / 0.1 / 0.15 are per-level values in mm/px² on
+//! images each 1.5x smaller; with about 1 mm per pixel at level 0 they are 0.05, 0.1/1.5^2 and
+//! 0.15/1.5^4 per mm: 0.05, 0.044, 0.030. Our spline is smoother than their 7-tap Gaussian
+//! derivative, so the defaults are a little lower (see `RidgeParams::default`).
+
+use crate::bspline_surface::{BSplineSurface, SurfaceParams};
+use crate::curvature::curvature_maps;
+use crate::grid::{Grid, Mask};
+use crate::thinning::thin;
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RidgeParams {
+    /// Ridge strength (-k2, 1/mm) a pixel must exceed at each level; one entry per level.
+    pub thresholds: Vec<f64>,
+    /// Spacing growth from one level to the next.
+    pub scale_factor: f64,
+    /// Shape-index classes a ridge pixel may have (7 ridge, 8 dome).
+    pub classes: Vec<u8>,
+}
+
+impl Default for RidgeParams {
+    fn default() -> Self {
+        RidgeParams { thresholds: vec![0.03, 0.025, 0.02], scale_factor: 1.5, classes: vec![7, 8] }
+    }
+}
+
+impl RidgeParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.thresholds.is_empty() || self.thresholds.len() > 6 {
+            return Err("ridges.thresholds needs 1 to 6 levels".into());
+        }
+        if self.thresholds.iter().any(|t| !(t.is_finite() && *t >= 0.0)) {
+            return Err("ridges.thresholds must be numbers >= 0".into());
+        }
+        if !(self.scale_factor.is_finite() && self.scale_factor >= 1.0) {
+            return Err("ridges.scale_factor must be >= 1".into());
+        }
+        if self.classes.iter().any(|c| !(1..=9).contains(c)) {
+            return Err("ridges.classes must be shape-index classes 1..9".into());
+        }
+        Ok(())
+    }
+}
+
+/// Pixels whose ridge strength `-k2` exceeds `threshold`.
+///
+/// ```
+/// use kernels_ref::{grid::Grid, ridges::strong_ridge};
+/// let k2 = Grid::from_vec(3, 1, vec![-0.1f32, -0.01, 0.2]);
+/// assert_eq!(strong_ridge(&k2, 0.05).data(), &[true, false, false]);
+/// ```
+pub fn strong_ridge(k2: &Grid<f32>, threshold: f64) -> Mask {
+    k2.map(|&k| (-k as f64) > threshold)
+}
+
+/// The minimum principal curvature `k2` at each coarser level `1..levels` (level 0 is the
+/// caller's own surface), from fits of `height` with growing control spacing.
+pub fn coarse_level_k2(
+    height: &Grid<f32>,
+    has_data: &Mask,
+    surface: &SurfaceParams,
+    p: &RidgeParams,
+    pixel_mm: f64,
+) -> Vec<Grid<f32>> {
+    (1..p.thresholds.len())
+        .filter_map(|l| {
+            let spacing = surface.control_spacing_px * p.scale_factor.powi(l as i32);
+            let params = SurfaceParams { control_spacing_px: spacing, ..surface.clone() };
+            // A level too coarse for the image contributes nothing rather than failing.
+            let fit = BSplineSurface::fit_weighted(height, has_data, &params)?;
+            Some(curvature_maps(&fit.maps(pixel_mm)).1)
+        })
+        .collect()
+}
+
+/// The thinned ridge map: `k2_levels[l]` thresholded at `thresholds[l]`, OR-ed, kept where
+/// `classes` (filtered shape-index classes) is allowed and `garment` is set, thinned.
+pub fn ridges(
+    k2_levels: &[Grid<f32>],
+    classes: &Grid<u8>,
+    garment: &Mask,
+    p: &RidgeParams,
+) -> Mask {
+    let mut any = Mask::new(classes.width(), classes.height(), false);
+    for (k2, &t) in k2_levels.iter().zip(&p.thresholds) {
+        for (a, s) in any.data_mut().iter_mut().zip(strong_ridge(k2, t).data()) {
+            *a |= *s;
+        }
+    }
+    let kept = Grid::from_fn(classes.width(), classes.height(), |x, y| {
+        any[(x, y)] && garment[(x, y)] && p.classes.contains(&classes[(x, y)])
+    });
+    thin(&kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape_index::{shape_class, shape_index};
+
+    #[test]
+    fn sine_wrinkles_give_ridges_on_the_crests() {
+        // h = A sin(2 pi x / L), 1 px = 1 mm: crests at x = L/4 + kL.
+        let (w, h, a, l) = (240usize, 80usize, 10.0f64, 80.0f64);
+        let tau = std::f64::consts::TAU;
+        let height = Grid::from_fn(w, h, |x, _| (a * (tau * x as f64 / l).sin()) as f32);
+        let has = Mask::new(w, h, true);
+        // Control spacing 8 px: the coarsest level (18 px) still resolves an 80 px wavelength;
+        // at 36 px (the default 16 px base) it would not, and its crests would shift.
+        let sp = SurfaceParams { control_spacing_px: 8.0, ..SurfaceParams::default() };
+        let rp = RidgeParams::default();
+        let fit = BSplineSurface::fit_weighted(&height, &has, &sp).unwrap();
+        let (k1, k2) = curvature_maps(&fit.maps(1.0));
+        let classes = Grid::from_fn(w, h, |x, y| {
+            shape_class(shape_index(k1[(x, y)] as f64, k2[(x, y)] as f64))
+        });
+        let mut levels = vec![k2];
+        levels.extend(coarse_level_k2(&height, &has, &sp, &rp, 1.0));
+        assert_eq!(levels.len(), 3);
+        let r = ridges(&levels, &classes, &has, &rp);
+        assert!(r.count() > 0);
+        // Away from the band ends (see below), every ridge pixel sits on a crest.
+        for y in 20..h - 20 {
+            for x in 0..w {
+                if r[(x, y)] {
+                    let phase = (x as f64 - l / 4.0).rem_euclid(l);
+                    let off = phase.min(l - phase);
+                    assert!(off <= 1.0, "ridge pixel ({x}, {y}) is {off} px off a crest");
+                }
+            }
+        }
+        // Every crest is found on every row away from the band ends, which thinning shortens
+        // by about half the band's width.
+        for crest in [20usize, 100, 180] {
+            for y in 20..h - 20 {
+                assert!((crest - 1..=crest + 1).any(|x| r[(x, y)]), "crest {crest} row {y}");
+            }
+        }
+    }
+}

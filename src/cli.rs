@@ -1,0 +1,171 @@
+//! The `clothsort` command line.
+
+use crate::error::{Error, Result};
+use crate::io::{read_depth, read_mask, DepthReadOptions, DEFAULT_MAX_PIXELS};
+use crate::params::{CheckedParams, FeatureParams};
+use crate::pipeline::{extract_features, FrameFeatures};
+use crate::report::{features_json, write_maps};
+use clap::{Args, Parser, Subcommand};
+use kernels_ref::shape_index::SI_CLASS_NAMES;
+use std::path::{Path, PathBuf};
+
+#[derive(Parser, Debug)]
+#[command(name = "clothsort", version, about = "Garment recognition from one depth map")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Per-frame features of one depth map, as one JSON object on stdout.
+    Features(FeaturesArgs),
+    /// Runs `features` on the bundled real depth maps and prints a summary.
+    Demo(DemoArgs),
+    /// Prints every stage parameter with its default value.
+    Params(ParamsArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
+    #[arg(long, default_value_t = 1.0)]
+    pub depth_scale: f32,
+    /// Refuse frames with more pixels than this.
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// TOML or JSON file overriding stage parameters (see `clothsort params`).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct FeaturesArgs {
+    /// Depth map: 16-bit PNG, 32-bit float or 16-bit TIFF, .npy (f32, f64, u16, i32) or PFM.
+    pub depth: PathBuf,
+    /// Mask PNG: 0 background, 1 table, 2 garment (or 0 / non-zero = garment).
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+    /// Write intermediate maps and pictures into this directory.
+    #[arg(long)]
+    pub maps: Option<PathBuf>,
+    /// Indent the JSON.
+    #[arg(long)]
+    pub pretty: bool,
+    #[command(flatten)]
+    pub input: InputArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Where to write each frame's maps and pictures.
+    #[arg(long, default_value = "demo-output")]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ParamsArgs {
+    /// Print JSON instead of TOML.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Features(a) => features(&a),
+        Command::Demo(a) => demo(&a),
+        Command::Params(a) => {
+            print!("{}", FeatureParams::default().to_text(a.json));
+            Ok(())
+        }
+    }
+}
+
+fn load_params(path: Option<&Path>) -> Result<CheckedParams> {
+    match path {
+        Some(p) => FeatureParams::from_file(p)?.check(),
+        None => Ok(CheckedParams::default()),
+    }
+}
+
+/// Reads a frame (and its mask) and runs the pipeline on it.
+pub fn features_of_file(
+    depth: &Path,
+    mask: Option<&Path>,
+    input: &InputArgs,
+    params: &CheckedParams,
+    keep_maps: bool,
+) -> Result<FrameFeatures> {
+    let opts = DepthReadOptions { depth_scale_mm: input.depth_scale, max_pixels: input.max_pixels };
+    let z = read_depth(depth, &opts)?;
+    let labels = match mask {
+        Some(m) => Some(read_mask(m, z.width(), z.height(), input.max_pixels)?),
+        None => None,
+    };
+    extract_features(&z, labels.as_ref(), params, keep_maps).map_err(|e| e.in_file(depth))
+}
+
+fn features(a: &FeaturesArgs) -> Result<()> {
+    let params = load_params(a.input.params.as_deref())?;
+    let f = features_of_file(&a.depth, a.mask.as_deref(), &a.input, &params, a.maps.is_some())?;
+    if let Some(dir) = &a.maps {
+        write_maps(&f, dir)?;
+    }
+    let v = features_json(&f, "cpu");
+    let text = if a.pretty { serde_json::to_string_pretty(&v) } else { serde_json::to_string(&v) };
+    println!("{}", text.expect("JSON values serialise"));
+    Ok(())
+}
+
+/// The three real CTU depth maps (ASUS Xtion, mm), embedded so `demo` runs from anywhere.
+const DEMO_FRAMES: [(&str, &str, &[u8]); 3] = [
+    ("cloD01158", "polo, wrinkled", include_bytes!("../tests/data/cloD01158.png")),
+    ("cloD00023", "trousers, flat", include_bytes!("../tests/data/cloD00023.png")),
+    ("cloD02321", "trousers, folded", include_bytes!("../tests/data/cloD02321.png")),
+];
+
+fn demo(a: &DemoArgs) -> Result<()> {
+    let params = CheckedParams::default();
+    let input = InputArgs { depth_scale: 1.0, max_pixels: DEFAULT_MAX_PIXELS, params: None };
+    let scratch = tempfile::tempdir().map_err(|e| Error::io(&std::env::temp_dir(), e))?;
+    println!(
+        "{:<10} {:<17} {:>8} {:>7} {:>7} {:>7} {:>6} {:>5} {:>7}  dominant shape classes",
+        "frame", "garment", "pixels", "rms_mm", "ridges", "contour", "tsd", "bsp", "ms"
+    );
+    for (name, what, bytes) in DEMO_FRAMES {
+        let path = scratch.path().join(format!("{name}.png"));
+        std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
+        let f = features_of_file(&path, None, &input, &params, true)?;
+        write_maps(&f, &a.out.join(name))?;
+        let total: f64 = f.timings_ms.iter().map(|(_, ms)| ms).sum();
+        println!(
+            "{name:<10} {what:<17} {:>8} {:>7.2} {:>7} {:>7} {:>6} {:>5} {:>7.1}  {}",
+            f.heights.garment.count(),
+            f.heights.plane.rms_mm,
+            f.ridge_pixels,
+            f.contour_pixels,
+            f.tsd_pairs,
+            f.bsp.len(),
+            total,
+            dominant_classes(&f.blocks.si)
+        );
+    }
+    println!("maps and pictures of each frame: {}/<frame>/", a.out.display());
+    Ok(())
+}
+
+/// The three largest shape-index classes with their share of the classified pixels.
+fn dominant_classes(si: &[f32]) -> String {
+    let mut order: Vec<usize> = (0..si.len()).collect();
+    order.sort_by(|&a, &b| si[b].total_cmp(&si[a]));
+    // L2 normalisation keeps the counts' proportions, so a value over the sum is a share.
+    let sum: f32 = si.iter().sum();
+    order
+        .iter()
+        .take(3)
+        .map(|&c| {
+            format!("{} {:.0}%", SI_CLASS_NAMES[c], 100.0 * si[c] / sum.max(f32::MIN_POSITIVE))
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}

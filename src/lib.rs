@@ -1,0 +1,11 @@
+//! clothsort: recognise the category of a garment from one depth map and find where to grasp it.
+//!
+//! The stages are defined by the CPU reference crate [`kernels_ref`]; this crate reads inputs,
+//! runs the pipeline, writes results and drives it all from the `clothsort` command line.
+pub mod cli;
+pub mod error;
+pub mod io;
+pub mod params;
+pub mod pipeline;
+pub mod report;
+pub mod viz;

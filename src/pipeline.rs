@@ -1,0 +1,193 @@
+//! The per-frame pipeline on the CPU: depth -> height map -> B-spline surface -> curvatures ->
+//! shape index -> LBP -> ridges and contours -> TSD and BSP, each stage a `kernels_ref` call,
+//! timed. The GPU engine (a later issue) runs the same stages and must agree with these.
+
+use crate::error::{Error, Result};
+use crate::params::CheckedParams;
+use kernels_ref::bsp::bsp_descriptors;
+use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps};
+use kernels_ref::contours::{contours, laplacian};
+use kernels_ref::curvature::curvature_maps;
+use kernels_ref::distance_transform::nearest_feature;
+use kernels_ref::grid::{Grid, Mask};
+use kernels_ref::height_map::{height_map, HeightMap};
+use kernels_ref::lbp::lbp_features;
+use kernels_ref::plane::Intrinsics;
+use kernels_ref::ridges::{coarse_level_k2, ridges};
+use kernels_ref::shape_index::{filtered_classes, shape_index_maps, si_histogram, SI_CLASSES};
+use kernels_ref::tsd::tsd_histogram;
+use std::time::Instant;
+
+/// Smallest frame side the pipeline accepts: a B-spline fit and a 3-level pyramid need room.
+pub const MIN_SIDE: usize = 16;
+
+/// The global feature blocks of one frame (the BSP descriptors are local and kept apart).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Blocks {
+    pub si: Vec<f32>,
+    pub lbp: Vec<f32>,
+    pub tsd: Vec<f32>,
+}
+
+/// What one frame gives, plus the intermediate maps when asked for.
+#[derive(Clone, Debug)]
+pub struct FrameFeatures {
+    pub width: usize,
+    pub height: usize,
+    pub pixel_mm: f64,
+    pub heights: HeightMap,
+    pub blocks: Blocks,
+    /// BSP descriptors, 25 values each.
+    pub bsp: Vec<[f32; 25]>,
+    pub ridge_pixels: usize,
+    pub contour_pixels: usize,
+    pub tsd_pairs: usize,
+    /// (stage, milliseconds) in pipeline order.
+    pub timings_ms: Vec<(&'static str, f64)>,
+    pub maps: Option<Maps>,
+}
+
+/// Intermediate maps, for `--maps` and the visualisations.
+#[derive(Clone, Debug)]
+pub struct Maps {
+    pub surface: SurfaceMaps,
+    pub shape_index: Grid<f32>,
+    /// Majority-filtered classes, 0 = none.
+    pub classes: Grid<u8>,
+    pub ridges: Mask,
+    pub contours: Mask,
+}
+
+struct Timer {
+    last: Instant,
+    log: Vec<(&'static str, f64)>,
+}
+
+impl Timer {
+    fn new() -> Self {
+        Timer { last: Instant::now(), log: Vec::new() }
+    }
+
+    fn lap(&mut self, stage: &'static str) {
+        let now = Instant::now();
+        self.log.push((stage, (now - self.last).as_secs_f64() * 1e3));
+        self.last = now;
+    }
+}
+
+/// Runs every per-frame stage. `depth` in mm (NaN = invalid); `labels` (0 background,
+/// 1 table, 2 garment) of the same size, when there is a mask.
+pub fn extract_features(
+    depth: &Grid<f32>,
+    labels: Option<&Grid<u8>>,
+    p: &CheckedParams,
+    keep_maps: bool,
+) -> Result<FrameFeatures> {
+    let (w, h) = (depth.width(), depth.height());
+    if w < MIN_SIDE || h < MIN_SIDE {
+        return Err(Error::input(format!(
+            "frame is {w}x{h}, smaller than the {MIN_SIDE}x{MIN_SIDE} the pipeline needs"
+        )));
+    }
+    if let Some(l) = labels {
+        if !l.same_shape(depth) {
+            return Err(Error::input(format!(
+                "mask is {}x{} but depth is {w}x{h}",
+                l.width(),
+                l.height()
+            )));
+        }
+    }
+    let mut t = Timer::new();
+    let cam = p.camera.unwrap_or_else(|| Intrinsics::default_for(w, h));
+    let hm = height_map(depth, labels, &cam, &p.height).map_err(|e| Error::input(e.to_string()))?;
+    let pixel_mm = p.pixel_mm.unwrap_or_else(|| median_garment_depth(depth, &hm.garment) / cam.fx);
+    t.lap("height_map");
+
+    let too_small = || {
+        Error::input(format!(
+            "frame {w}x{h} is too small for B-spline control spacing {} px",
+            p.surface.control_spacing_px
+        ))
+    };
+    let fit =
+        BSplineSurface::fit_weighted(&hm.height, &hm.has_data, &p.surface).ok_or_else(too_small)?;
+    let surface = fit.maps(pixel_mm);
+    t.lap("bspline_surface");
+
+    let (k1, k2) = curvature_maps(&surface);
+    t.lap("curvature");
+
+    let (si, raw_classes) = shape_index_maps(&k1, &k2, &hm.garment, p.shape_index.planar_tolerance);
+    drop(k1);
+    t.lap("shape_index");
+
+    let classes = filtered_classes(&raw_classes, &p.shape_index);
+    drop(raw_classes);
+    let si_block = si_histogram(&classes, &hm.garment).to_vec();
+    t.lap("majority_filter");
+
+    let lbp_block = lbp_features(&hm.height, &hm.garment, &p.lbp);
+    t.lap("lbp");
+
+    let mut k2_levels = vec![k2];
+    k2_levels.extend(coarse_level_k2(&hm.height, &hm.has_data, &p.surface, &p.ridges, pixel_mm));
+    let ridge_map = ridges(&k2_levels, &classes, &hm.garment, &p.ridges);
+    drop(k2_levels);
+    t.lap("ridges");
+
+    let contour_map = contours(&laplacian(&surface.zxx, &surface.zyy), &hm.garment, &p.contours);
+    t.lap("contours");
+
+    let nearest = nearest_feature(&contour_map).nearest;
+    let tsd = tsd_histogram(&ridge_map, &nearest, &surface.z, &p.tsd);
+    drop(nearest);
+    t.lap("tsd");
+
+    let usable = Grid::from_vec(
+        w,
+        h,
+        hm.has_data.data().iter().zip(hm.garment.data()).map(|(d, g)| *d && *g).collect(),
+    );
+    let bsp = bsp_descriptors(&hm.height, &usable, &ridge_map, &p.bsp);
+    t.lap("bsp");
+
+    let (ridge_pixels, contour_pixels) = (ridge_map.count(), contour_map.count());
+    let maps = keep_maps.then(|| Maps {
+        surface,
+        shape_index: si,
+        classes,
+        ridges: ridge_map,
+        contours: contour_map,
+    });
+    debug_assert_eq!(si_block.len(), SI_CLASSES);
+    Ok(FrameFeatures {
+        width: w,
+        height: h,
+        pixel_mm,
+        heights: hm,
+        blocks: Blocks { si: si_block, lbp: lbp_block, tsd: tsd.histogram },
+        bsp: bsp.descriptors,
+        ridge_pixels,
+        contour_pixels,
+        tsd_pairs: tsd.kept,
+        timings_ms: t.log,
+        maps,
+    })
+}
+
+/// Median depth (mm) of the garment's valid pixels (of all valid pixels if the garment has
+/// none), for the pixel footprint.
+fn median_garment_depth(depth: &Grid<f32>, garment: &Mask) -> f64 {
+    let pick = |in_garment: bool| -> Vec<f32> {
+        let pairs = depth.data().iter().zip(garment.data());
+        pairs.filter(|(d, g)| (**g || !in_garment) && d.is_finite()).map(|(d, _)| *d).collect()
+    };
+    let mut z = pick(true);
+    if z.is_empty() {
+        z = pick(false);
+    }
+    let mid = z.len() / 2;
+    // height_map already refused a frame without valid depth, so `z` is not empty.
+    *z.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
+}
