@@ -1,1 +1,134 @@
-fn main() {}
+//! Per-stage CPU timings of the per-frame pipeline at 640x480 (Xtion) and 1632x2464 (robot
+//! head, 4 MP), on a synthetic frame made here: a tilted table at ~1 m and an elliptic
+//! garment crumpled by 40 random elongated folds. `cargo bench --bench features`.
+
+use clothsort::params::CheckedParams;
+use clothsort::pipeline::extract_features;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use kernels_ref::bsp::bsp_descriptors;
+use kernels_ref::bspline_surface::BSplineSurface;
+use kernels_ref::contours::{contours, laplacian};
+use kernels_ref::curvature::curvature_maps;
+use kernels_ref::distance_transform::nearest_feature;
+use kernels_ref::grid::Grid;
+use kernels_ref::height_map::height_map;
+use kernels_ref::lbp::lbp_features;
+use kernels_ref::plane::Intrinsics;
+use kernels_ref::ridges::{coarse_level_k2, ridge_candidates, ridges};
+use kernels_ref::rng::SplitMix64;
+use kernels_ref::shape_index::{filtered_classes, shape_index_maps};
+use kernels_ref::tsd::tsd_histogram;
+use std::hint::black_box;
+use std::time::Duration;
+
+/// Depth (mm) of a crumpled garment on a tilted table; fold sizes scale with the frame.
+fn synthetic_frame(w: usize, h: usize, seed: u64) -> Grid<f32> {
+    let mut rng = SplitMix64::new(seed);
+    let s = w as f64 / 640.0;
+    let folds: Vec<[f64; 5]> = (0..40)
+        .map(|_| {
+            let cx = w as f64 * (0.2 + 0.6 * rng.next_f64());
+            let cy = h as f64 * (0.2 + 0.6 * rng.next_f64());
+            let angle = std::f64::consts::PI * rng.next_f64();
+            let width = s * (15.0 + 40.0 * rng.next_f64());
+            [cx, cy, angle, width, 3.0 + 9.0 * rng.next_f64()]
+        })
+        .collect();
+    Grid::from_fn(w, h, |x, y| {
+        let (x, y) = (x as f64, y as f64);
+        let (ex, ey) =
+            ((x - w as f64 / 2.0) / (0.37 * w as f64), (y - h as f64 / 2.0) / (0.37 * h as f64));
+        let mut lift = 0.0;
+        if ex * ex + ey * ey < 1.0 {
+            lift = 5.0;
+            for &[cx, cy, a, width, amp] in &folds {
+                let (dx, dy) = (x - cx, y - cy);
+                let across = dx * a.cos() + dy * a.sin();
+                let along = -dx * a.sin() + dy * a.cos();
+                lift += amp * (-(across / width).powi(2) - (along / (3.0 * width)).powi(2)).exp();
+            }
+        }
+        (1000.0 + 0.05 * x / s + 0.03 * y / s - lift) as f32
+    })
+}
+
+fn stages(c: &mut Criterion) {
+    let p = CheckedParams::default();
+    let mut group = c.benchmark_group("stage");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    for (w, h) in [(640usize, 480usize), (1632, 2464)] {
+        let size = format!("{w}x{h}");
+        let depth = synthetic_frame(w, h, 1);
+        let cam = Intrinsics::default_for(w, h);
+        let pixel_mm = 1000.0 / cam.fx;
+        group.bench_with_input(BenchmarkId::new("height_map", &size), &depth, |b, d| {
+            b.iter(|| height_map(black_box(d), None, &cam, &p.height).unwrap())
+        });
+        let hm = height_map(&depth, None, &cam, &p.height).unwrap();
+        group.bench_function(BenchmarkId::new("bspline_surface", &size), |b| {
+            b.iter(|| {
+                BSplineSurface::fit_weighted(&hm.height, &hm.has_data, &p.surface)
+                    .unwrap()
+                    .maps(pixel_mm)
+            })
+        });
+        let surface = BSplineSurface::fit_weighted(&hm.height, &hm.has_data, &p.surface)
+            .unwrap()
+            .maps(pixel_mm);
+        group.bench_function(BenchmarkId::new("curvature", &size), |b| {
+            b.iter(|| curvature_maps(&surface, &hm.garment))
+        });
+        let (k1, k2) = curvature_maps(&surface, &hm.garment);
+        let tol = p.shape_index.planar_tolerance;
+        group.bench_function(BenchmarkId::new("shape_index", &size), |b| {
+            b.iter(|| shape_index_maps(&k1, &k2, &hm.garment, tol))
+        });
+        let (_, raw_classes) = shape_index_maps(&k1, &k2, &hm.garment, tol);
+        group.bench_function(BenchmarkId::new("majority_filter", &size), |b| {
+            b.iter(|| filtered_classes(&raw_classes, &p.shape_index))
+        });
+        let classes = filtered_classes(&raw_classes, &p.shape_index);
+        group.bench_function(BenchmarkId::new("lbp", &size), |b| {
+            b.iter(|| lbp_features(&hm.height, &hm.garment, &p.lbp))
+        });
+        let candidates = ridge_candidates(&classes, &hm.garment, &p.ridges);
+        let coarse = || {
+            coarse_level_k2(&hm.height, &hm.has_data, &candidates, &p.surface, &p.ridges, pixel_mm)
+        };
+        group.bench_function(BenchmarkId::new("ridge_levels", &size), |b| b.iter(coarse));
+        let mut levels = vec![k2.clone()];
+        levels.extend(coarse());
+        group.bench_function(BenchmarkId::new("ridges", &size), |b| {
+            b.iter(|| ridges(&levels, &candidates, &p.ridges))
+        });
+        let ridge_map = ridges(&levels, &candidates, &p.ridges);
+        let lap = laplacian(&surface.zxx, &surface.zyy);
+        group.bench_function(BenchmarkId::new("contours", &size), |b| {
+            b.iter(|| contours(&lap, &hm.garment, &p.contours))
+        });
+        let contour_map = contours(&lap, &hm.garment, &p.contours);
+        group.bench_function(BenchmarkId::new("tsd", &size), |b| {
+            b.iter(|| {
+                tsd_histogram(
+                    &ridge_map,
+                    &nearest_feature(&contour_map).nearest,
+                    &surface.z,
+                    &p.tsd,
+                )
+            })
+        });
+        group.bench_function(BenchmarkId::new("bsp", &size), |b| {
+            b.iter(|| bsp_descriptors(&hm.height, &hm.garment, &ridge_map, &p.bsp))
+        });
+        group.bench_with_input(BenchmarkId::new("whole_frame", &size), &depth, |b, d| {
+            b.iter(|| extract_features(black_box(d), None, &p, false).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, stages);
+criterion_main!(benches);

@@ -13,7 +13,7 @@ use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMap};
 use kernels_ref::lbp::lbp_features;
 use kernels_ref::plane::Intrinsics;
-use kernels_ref::ridges::{coarse_level_k2, ridges};
+use kernels_ref::ridges::{coarse_level_k2, ridge_candidates, ridges};
 use kernels_ref::shape_index::{filtered_classes, shape_index_maps, si_histogram, SI_CLASSES};
 use kernels_ref::tsd::tsd_histogram;
 use std::time::Instant;
@@ -115,7 +115,7 @@ pub fn extract_features(
     let surface = fit.maps(pixel_mm);
     t.lap("bspline_surface");
 
-    let (k1, k2) = curvature_maps(&surface);
+    let (k1, k2) = curvature_maps(&surface, &hm.garment);
     t.lap("curvature");
 
     let (si, raw_classes) = shape_index_maps(&k1, &k2, &hm.garment, p.shape_index.planar_tolerance);
@@ -130,9 +130,18 @@ pub fn extract_features(
     let lbp_block = lbp_features(&hm.height, &hm.garment, &p.lbp);
     t.lap("lbp");
 
+    let candidates = ridge_candidates(&classes, &hm.garment, &p.ridges);
     let mut k2_levels = vec![k2];
-    k2_levels.extend(coarse_level_k2(&hm.height, &hm.has_data, &p.surface, &p.ridges, pixel_mm));
-    let ridge_map = ridges(&k2_levels, &classes, &hm.garment, &p.ridges);
+    k2_levels.extend(coarse_level_k2(
+        &hm.height,
+        &hm.has_data,
+        &candidates,
+        &p.surface,
+        &p.ridges,
+        pixel_mm,
+    ));
+    t.lap("ridge_levels");
+    let ridge_map = ridges(&k2_levels, &candidates, &p.ridges);
     drop(k2_levels);
     t.lap("ridges");
 

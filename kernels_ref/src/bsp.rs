@@ -97,7 +97,7 @@ fn design_value(axis: &[[f64; BASIS]], i: usize, j: usize, control: usize) -> f6
 
 /// The least-squares fit of a complete `P x P` patch, precomputed once per patch size.
 ///
-/// Holds the 25 x `P*P` operator `(A^T A)^-1 A^T` (f64, row-major), where `A` is the design
+/// Holds the 25 x `P*P` operator `(A^T A)^-1 A^T` (f64, stored pixel-major), where `A` is the design
 /// matrix: pixel `(i, j)` (x = column `i`, y = row `j`, patch index `j * P + i`) is sampled at
 /// `u = i / (P - 1)`, `v = j / (P - 1)`, and control index = `5 * row_v + col_u`.
 ///
@@ -111,10 +111,13 @@ fn design_value(axis: &[[f64; BASIS]], i: usize, j: usize, control: usize) -> f6
 #[derive(Clone, Debug)]
 pub struct PatchOperator {
     patch_size: usize,
-    /// 25 rows of `P*P` weights each.
+    /// `P*P` pixels of 25 weights each (pixel-major).
     operator: Vec<f64>,
     /// Basis values along one axis (the patch is square, so u and v share them).
     axis: Vec<[f64; BASIS]>,
+    /// `A^T A` of the complete patch: a patch with a few unusable pixels subtracts their rows
+    /// from it instead of summing all the others.
+    gram: Mat<f64>,
 }
 
 impl PatchOperator {
@@ -135,12 +138,13 @@ impl PatchOperator {
             .llt(Side::Lower)
             .map_err(|e| format!("B-spline normal equations not positive definite: {e:?}"))?;
         let op = llt.solve(a.transpose());
-        // Row-major copy so that apply() walks one contiguous row per control point.
-        let operator = (0..CONTROLS)
-            .flat_map(|r| (0..pixels).map(move |c| (r, c)))
+        let gram = ata;
+        // Pixel-major copy: apply() adds each pixel's 25 weights at once, which vectorises.
+        let operator = (0..pixels)
+            .flat_map(|c| (0..CONTROLS).map(move |r| (r, c)))
             .map(|(r, c)| op[(r, c)])
             .collect();
-        Ok(PatchOperator { patch_size, operator, axis })
+        Ok(PatchOperator { patch_size, operator, axis, gram })
     }
 
     /// The patch side `P`.
@@ -160,9 +164,11 @@ impl PatchOperator {
         let pixels = self.patch_size * self.patch_size;
         assert_eq!(patch.len(), pixels, "patch must have patch_size^2 pixels");
         let mut out = [0.0; CONTROLS];
-        for (k, o) in out.iter_mut().enumerate() {
-            let row = &self.operator[k * pixels..(k + 1) * pixels];
-            *o = row.iter().zip(patch).map(|(&w, &h)| w * h as f64).sum();
+        for (weights, &h) in self.operator.chunks_exact(CONTROLS).zip(patch) {
+            let h = h as f64;
+            for (o, &w) in out.iter_mut().zip(weights) {
+                *o += w * h;
+            }
         }
         out
     }
@@ -203,16 +209,33 @@ impl PatchOperator {
         if (used.len() as f64) < min_valid_fraction * (p * p) as f64 || used.len() < CONTROLS {
             return None;
         }
-        // Only the used rows of A and b: a 0-weight row contributes nothing.
-        let aw = Mat::<f64>::from_fn(used.len(), CONTROLS, |r, c| {
-            design_value(&self.axis, used[r] % p, used[r] / p, c)
-        });
-        let bw = Mat::<f64>::from_fn(used.len(), 1, |r, _| patch[used[r]] as f64);
-        // Sequential: the caller already runs patches in parallel.
-        let mut normal = Mat::<f64>::zeros(CONTROLS, CONTROLS);
-        matmul(&mut normal, Accum::Replace, aw.transpose(), &aw, 1.0, Par::Seq);
-        let mut rhs = Mat::<f64>::zeros(CONTROLS, 1);
-        matmul(&mut rhs, Accum::Replace, aw.transpose(), &bw, 1.0, Par::Seq);
+        // A 0-weight row contributes nothing: the normal matrix is the complete patch's minus
+        // the unused rows when they are the minority, else the sum of the used rows.
+        let unused: Vec<usize> = (0..p * p).filter(|&k| !use_pixel[k]).collect();
+        let (mut acc, sign, rows) = if unused.len() < used.len() {
+            (std::array::from_fn(|r| std::array::from_fn(|c| self.gram[(r, c)])), -1.0, &unused)
+        } else {
+            ([[0.0f64; CONTROLS]; CONTROLS], 1.0, &used)
+        };
+        // Plain arrays, upper triangle only: this loop is the hot spot of incomplete patches.
+        for &k in rows {
+            let a = self.design_row(k);
+            for r in 0..CONTROLS {
+                let s = sign * a[r];
+                for c in r..CONTROLS {
+                    acc[r][c] += s * a[c];
+                }
+            }
+        }
+        let normal = Mat::<f64>::from_fn(CONTROLS, CONTROLS, |r, c| acc[r.min(c)][r.max(c)]);
+        let mut b = [0.0f64; CONTROLS];
+        for &k in &used {
+            let (a, z) = (self.design_row(k), patch[k] as f64);
+            for r in 0..CONTROLS {
+                b[r] += a[r] * z;
+            }
+        }
+        let rhs = Mat::<f64>::from_fn(CONTROLS, 1, |r, _| b[r]);
         let llt = normal.llt(Side::Lower).ok()?;
         let max_diag = (0..CONTROLS).map(|k| normal[(k, k)]).fold(0.0, f64::max);
         let l = llt.L();
@@ -226,6 +249,14 @@ impl PatchOperator {
             *o = x[(k, 0)];
         }
         out.iter().all(|v| v.is_finite()).then_some(out)
+    }
+}
+
+impl PatchOperator {
+    /// Row `k = j * P + i` of the design matrix.
+    fn design_row(&self, k: usize) -> [f64; CONTROLS] {
+        let (u, v) = (&self.axis[k % self.patch_size], &self.axis[k / self.patch_size]);
+        std::array::from_fn(|c| u[c % BASIS] * v[c / BASIS])
     }
 }
 

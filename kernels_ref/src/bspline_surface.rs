@@ -12,6 +12,7 @@
 //! to the weighted least-squares solution.
 
 use crate::grid::{Grid, Mask};
+use faer::linalg::solvers::Llt;
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 use rayon::prelude::*;
@@ -123,12 +124,12 @@ impl AxisBasis {
     }
 }
 
-/// A fitted surface: control heights `controls[(row_y, col_x)]` over the two axis bases.
+/// A fitted surface: control heights, row-major with rows along y, over the two axis bases.
 #[derive(Clone, Debug)]
 pub struct BSplineSurface {
     bx: AxisBasis,
     by: AxisBasis,
-    controls: Mat<f64>,
+    controls: Vec<f64>,
 }
 
 /// The fitted height and its derivatives, all in mm (x and y scaled by `pixel_mm`).
@@ -156,7 +157,8 @@ impl BSplineSurface {
     pub fn fit<T: Copy + Into<f64> + Sync>(z: &Grid<T>, spacing: f64) -> Option<BSplineSurface> {
         let bx = AxisBasis::new(z.width(), spacing)?;
         let by = AxisBasis::new(z.height(), spacing)?;
-        let controls = solve_separable(&bx, &by, z)?;
+        let normal = NormalEquations::new(&bx, &by)?;
+        let controls = normal.solve(&project(&bx, &by, z));
         Some(BSplineSurface { bx, by, controls })
     }
 
@@ -167,28 +169,39 @@ impl BSplineSurface {
         has_data: &Mask,
         p: &SurfaceParams,
     ) -> Option<BSplineSurface> {
-        let mut surface = BSplineSurface::fit(z, p.control_spacing_px)?;
-        let missing: Vec<usize> =
-            has_data.data().iter().enumerate().filter(|(_, &d)| !d).map(|(i, _)| i).collect();
-        if missing.is_empty() {
-            return Some(surface);
-        }
-        let mut work = z.clone();
+        let bx = AxisBasis::new(z.width(), p.control_spacing_px)?;
+        let by = AxisBasis::new(z.height(), p.control_spacing_px)?;
+        let normal = NormalEquations::new(&bx, &by)?;
+        let mut projection = project(&bx, &by, z);
+        let controls = normal.solve(&projection);
+        let mut surface = BSplineSurface { bx, by, controls };
         let w = z.width();
-        for _ in 0..p.fill_iterations {
-            let values: Vec<f32> =
-                missing.par_iter().map(|&i| surface.value_at_pixel(i % w, i / w) as f32).collect();
-            for (&i, v) in missing.iter().zip(values) {
-                work.data_mut()[i] = v;
+        let mut missing: Vec<(usize, usize, f64)> = (0..z.len())
+            .filter(|&i| !has_data.data()[i])
+            .map(|i| (i % w, i / w, z.data()[i] as f64))
+            .collect();
+        for _ in 0..(if missing.is_empty() { 0 } else { p.fill_iterations }) {
+            // The projection is linear in the data, so re-imputing a pixel only adds its
+            // change: the cost of a round is the missing pixels, not the frame.
+            let fitted: Vec<f64> =
+                missing.par_iter().map(|&(x, y, _)| surface.value_at_pixel(x, y)).collect();
+            for (m, v) in missing.iter_mut().zip(fitted) {
+                let (x, y, old) = *m;
+                scatter(&surface.bx, &surface.by, &mut projection, x, y, v - old);
+                m.2 = v;
             }
-            surface.controls = solve_separable(&surface.bx, &surface.by, &work)?;
+            surface.controls = normal.solve(&projection);
         }
         Some(surface)
     }
 
-    /// Control heights, rows along y.
-    pub fn controls(&self) -> &Mat<f64> {
-        &self.controls
+    /// Control heights `(rows along y) x (columns along x)`, row-major.
+    pub fn controls(&self) -> (usize, usize, &[f64]) {
+        (self.by.controls, self.bx.controls, &self.controls)
+    }
+
+    fn control(&self, row: usize, col: usize) -> f64 {
+        self.controls[row * self.bx.controls + col]
     }
 
     /// `[z, z_x, z_y, z_xx, z_xy, z_yy]` at any point (pixel units), in f64.
@@ -198,7 +211,7 @@ impl BSplineSurface {
         let mut out = [0.0; 6];
         for j in 0..4 {
             for i in 0..4 {
-                let c = self.controls[(ky + j, kx + i)];
+                let c = self.control(ky + j, kx + i);
                 out[0] += by[j] * bx[i] * c;
                 out[1] += by[j] * dx[i] * c;
                 out[2] += dy[j] * bx[i] * c;
@@ -216,7 +229,7 @@ impl BSplineSurface {
         let mut v = 0.0;
         for j in 0..4 {
             for i in 0..4 {
-                v += by[j] * bx[i] * self.controls[(ky + j, kx + i)];
+                v += by[j] * bx[i] * self.control(ky + j, kx + i);
             }
         }
         v
@@ -226,24 +239,7 @@ impl BSplineSurface {
     /// then along y. Derivatives are per mm, with `pixel_mm` the pixel footprint.
     pub fn maps(&self, pixel_mm: f64) -> SurfaceMaps {
         let (w, h) = (self.bx.first.len(), self.by.first.len());
-        // rows[j] = (value, d/dx, d2/dx2) of control row j along x, for every pixel column.
-        let rows: Vec<[Vec<f64>; 3]> = (0..self.by.controls)
-            .into_par_iter()
-            .map(|j| {
-                let mut out = [vec![0.0; w], vec![0.0; w], vec![0.0; w]];
-                for x in 0..w {
-                    let k = self.bx.first[x];
-                    for i in 0..4 {
-                        let c = self.controls[(j, k + i)];
-                        out[0][x] += self.bx.value[x][i] * c;
-                        out[1][x] += self.bx.d1[x][i] * c;
-                        out[2][x] += self.bx.d2[x][i] * c;
-                    }
-                }
-                out
-            })
-            .collect();
-        let (s1, s2) = (1.0 / pixel_mm, 1.0 / (pixel_mm * pixel_mm));
+        let rows = self.control_rows_along_x();
         let mut planes: [Vec<f32>; 6] = std::array::from_fn(|_| vec![0.0f32; w * h]);
         let [z, zx, zy, zxx, zxy, zyy] = &mut planes;
         z.par_chunks_mut(w)
@@ -254,68 +250,151 @@ impl BSplineSurface {
             .zip(zyy.par_chunks_mut(w))
             .enumerate()
             .for_each(|(y, (((((z, zx), zy), zxx), zxy), zyy))| {
-                let k = self.by.first[y];
-                let (b, d1, d2) = (self.by.value[y], self.by.d1[y], self.by.d2[y]);
                 for x in 0..w {
-                    let mut acc = [0.0f64; 6];
-                    for j in 0..4 {
-                        let [r0, r1, r2] = &rows[k + j];
-                        acc[0] += b[j] * r0[x];
-                        acc[1] += b[j] * r1[x];
-                        acc[2] += d1[j] * r0[x];
-                        acc[3] += b[j] * r2[x];
-                        acc[4] += d1[j] * r1[x];
-                        acc[5] += d2[j] * r0[x];
-                    }
-                    z[x] = acc[0] as f32;
-                    zx[x] = (acc[1] * s1) as f32;
-                    zy[x] = (acc[2] * s1) as f32;
-                    zxx[x] = (acc[3] * s2) as f32;
-                    zxy[x] = (acc[4] * s2) as f32;
-                    zyy[x] = (acc[5] * s2) as f32;
+                    let d = self.derivatives_from_rows(&rows, x, y, pixel_mm);
+                    (z[x], zx[x], zy[x]) = (d[0] as f32, d[1] as f32, d[2] as f32);
+                    (zxx[x], zxy[x], zyy[x]) = (d[3] as f32, d[4] as f32, d[5] as f32);
                 }
             });
         let [z, zx, zy, zxx, zxy, zyy] = planes.map(|p| Grid::from_vec(w, h, p));
         SurfaceMaps { z, zx, zy, zxx, zxy, zyy }
     }
+
+    /// `f([z, z_x, z_y, z_xx, z_xy, z_yy])` (per mm) at every pixel of `region` (`T::default()`
+    /// elsewhere), without keeping the six maps: for a stage that needs one derived value.
+    pub fn map_derivatives<T, F>(&self, pixel_mm: f64, region: &Mask, f: F) -> Grid<T>
+    where
+        T: Send + Copy + Default,
+        F: Fn([f64; 6]) -> T + Sync,
+    {
+        let (w, h) = (self.bx.first.len(), self.by.first.len());
+        let rows = self.control_rows_along_x();
+        let mut out = vec![T::default(); w * h];
+        out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, v) in row.iter_mut().enumerate() {
+                if region[(x, y)] {
+                    *v = f(self.derivatives_from_rows(&rows, x, y, pixel_mm));
+                }
+            }
+        });
+        Grid::from_vec(w, h, out)
+    }
+
+    /// For each control row j: its value, d/dx and d2/dx2 along x at every pixel column.
+    fn control_rows_along_x(&self) -> Vec<[Vec<f64>; 3]> {
+        let w = self.bx.first.len();
+        (0..self.by.controls)
+            .into_par_iter()
+            .map(|j| {
+                let mut out = [vec![0.0; w], vec![0.0; w], vec![0.0; w]];
+                for x in 0..w {
+                    let k = self.bx.first[x];
+                    for i in 0..4 {
+                        let c = self.control(j, k + i);
+                        out[0][x] += self.bx.value[x][i] * c;
+                        out[1][x] += self.bx.d1[x][i] * c;
+                        out[2][x] += self.bx.d2[x][i] * c;
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// The six derivatives at pixel (x, y) from the control rows, lengths in mm.
+    fn derivatives_from_rows(
+        &self,
+        rows: &[[Vec<f64>; 3]],
+        x: usize,
+        y: usize,
+        pixel_mm: f64,
+    ) -> [f64; 6] {
+        let k = self.by.first[y];
+        let (b, d1, d2) = (&self.by.value[y], &self.by.d1[y], &self.by.d2[y]);
+        let mut acc = [0.0f64; 6];
+        for j in 0..4 {
+            let [r0, r1, r2] = &rows[k + j];
+            acc[0] += b[j] * r0[x];
+            acc[1] += b[j] * r1[x];
+            acc[2] += d1[j] * r0[x];
+            acc[3] += b[j] * r2[x];
+            acc[4] += d1[j] * r1[x];
+            acc[5] += d2[j] * r0[x];
+        }
+        let (s1, s2) = (1.0 / pixel_mm, 1.0 / (pixel_mm * pixel_mm));
+        [acc[0], acc[1] * s1, acc[2] * s1, acc[3] * s2, acc[4] * s2, acc[5] * s2]
+    }
 }
 
-/// `C = Gy^-1 (By^T Z Bx) Gx^-1`.
-fn solve_separable<T: Copy + Into<f64> + Sync>(
-    bx: &AxisBasis,
-    by: &AxisBasis,
-    z: &Grid<T>,
-) -> Option<Mat<f64>> {
-    let (w, ncx, ncy) = (z.width(), bx.controls, by.controls);
-    // r[y] = Z[y, :] Bx: each pixel scatters into its four controls.
-    let r: Vec<Vec<f64>> = (0..z.height())
+/// `By^T Z Bx` (rows along y), the data side of the separable normal equations: each pixel
+/// scatters into its four x controls, then each row into its four y controls.
+fn project<T: Copy + Into<f64> + Sync>(bx: &AxisBasis, by: &AxisBasis, z: &Grid<T>) -> Vec<f64> {
+    let ncx = bx.controls;
+    let rows: Vec<Vec<f64>> = (0..z.height())
         .into_par_iter()
         .map(|y| {
             let mut acc = vec![0.0; ncx];
-            for (x, &v) in z.row(y).iter().enumerate().take(w) {
-                let k = bx.first[x];
+            for (x, &v) in z.row(y).iter().enumerate() {
+                let (k, b) = (bx.first[x], &bx.value[x]);
+                let v: f64 = v.into();
                 for i in 0..4 {
-                    acc[k + i] += bx.value[x][i] * v.into();
+                    acc[k + i] += b[i] * v;
                 }
             }
             acc
         })
         .collect();
-    let mut t = Mat::<f64>::zeros(ncy, ncx);
-    for (y, ry) in r.iter().enumerate() {
+    let mut t = vec![0.0; by.controls * ncx];
+    for (y, row) in rows.iter().enumerate() {
         let k = by.first[y];
         for j in 0..4 {
             let b = by.value[y][j];
-            for (c, v) in ry.iter().enumerate() {
-                t[(k + j, c)] += b * v;
+            let out = &mut t[(k + j) * ncx..(k + j + 1) * ncx];
+            for (o, v) in out.iter_mut().zip(row) {
+                *o += b * v;
             }
         }
     }
-    let gy = by.gram().llt(Side::Lower).ok()?;
-    let gx = bx.gram().llt(Side::Lower).ok()?;
-    let left = gy.solve(&t);
-    let right = gx.solve(left.transpose().to_owned());
-    Some(right.transpose().to_owned())
+    t
+}
+
+/// Adds the contribution of a change `delta` at pixel `(x, y)` to a projection.
+fn scatter(bx: &AxisBasis, by: &AxisBasis, t: &mut [f64], x: usize, y: usize, delta: f64) {
+    let (kx, ky, ncx) = (bx.first[x], by.first[y], bx.controls);
+    for j in 0..4 {
+        for i in 0..4 {
+            t[(ky + j) * ncx + kx + i] += by.value[y][j] * bx.value[x][i] * delta;
+        }
+    }
+}
+
+/// The Cholesky factors of the two Gram matrices, so `C = Gy^-1 T Gx^-1`.
+struct NormalEquations {
+    gx: Llt<f64>,
+    gy: Llt<f64>,
+    ncx: usize,
+    ncy: usize,
+}
+
+impl NormalEquations {
+    fn new(bx: &AxisBasis, by: &AxisBasis) -> Option<Self> {
+        let gx = bx.gram().llt(Side::Lower).ok()?;
+        let gy = by.gram().llt(Side::Lower).ok()?;
+        Some(NormalEquations { gx, gy, ncx: bx.controls, ncy: by.controls })
+    }
+
+    fn solve(&self, t: &[f64]) -> Vec<f64> {
+        let t = Mat::<f64>::from_fn(self.ncy, self.ncx, |r, c| t[r * self.ncx + c]);
+        let left = self.gy.solve(&t);
+        let c = self.gx.solve(left.transpose().to_owned()); // = C^T
+        let mut out = vec![0.0; self.ncy * self.ncx];
+        for r in 0..self.ncy {
+            for k in 0..self.ncx {
+                out[r * self.ncx + k] = c[(k, r)];
+            }
+        }
+        out
+    }
 }
 
 #[cfg(test)]

@@ -16,10 +16,13 @@ pub enum Connectivity {
     Eight,
 }
 
+#[cfg(test)]
 const OFFSETS_4: [(isize, isize); 4] = [(1, 0), (-1, 0), (0, 1), (0, -1)];
+#[cfg(test)]
 const OFFSETS_8: [(isize, isize); 8] =
     [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
+#[cfg(test)]
 impl Connectivity {
     fn offsets(self) -> &'static [(isize, isize)] {
         match self {
@@ -62,10 +65,11 @@ impl Components {
     }
 }
 
-/// Labels the connected components of `mask` by flood fill.
+/// Labels the connected components of `mask`: runs of set pixels per row, joined to the
+/// runs they touch in the row above with union-find (Rosenfeld-Pfaltz two-pass labelling).
 ///
-/// Scanning seeds in raster order makes each new label start at the raster-first pixel of its
-/// component, so labels come out in raster order of first pixel.
+/// Labels are handed out to union-find roots in run order, so they come out in raster order
+/// of each component's first pixel.
 ///
 /// ```
 /// use kernels_ref::components::{label_components, Connectivity};
@@ -77,35 +81,77 @@ impl Components {
 /// ```
 pub fn label_components(mask: &Mask, conn: Connectivity) -> Components {
     let (w, h) = (mask.width(), mask.height());
-    let mut labels = Grid::new(w, h, 0u32);
-    let mut sizes = Vec::new();
-    let mut stack = Vec::new();
+    // Runs [x0, x1) of set pixels, row by row; row_start[y] indexes the first run of row y.
+    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    let mut row_start = Vec::with_capacity(h + 1);
     for y in 0..h {
-        for x in 0..w {
-            if !mask[(x, y)] || labels[(x, y)] != 0 {
-                continue;
-            }
-            let label = sizes.len() as u32 + 1;
-            labels[(x, y)] = label;
-            stack.push((x, y));
-            let mut size = 0;
-            while let Some((cx, cy)) = stack.pop() {
-                size += 1;
-                for &(dx, dy) in conn.offsets() {
-                    let (nx, ny) = (cx as isize + dx, cy as isize + dy);
-                    if mask.get_signed(nx, ny) == Some(&true) {
-                        let (nx, ny) = (nx as usize, ny as usize);
-                        if labels[(nx, ny)] == 0 {
-                            labels[(nx, ny)] = label;
-                            stack.push((nx, ny));
-                        }
-                    }
+        row_start.push(runs.len());
+        let row = mask.row(y);
+        let mut x = 0;
+        while x < w {
+            if row[x] {
+                let x0 = x;
+                while x < w && row[x] {
+                    x += 1;
                 }
+                runs.push((y, x0, x));
+            } else {
+                x += 1;
             }
-            sizes.push(size);
         }
     }
+    row_start.push(runs.len());
+    // Diagonal neighbours make runs touch when they are one pixel apart.
+    let reach = match conn {
+        Connectivity::Four => 0,
+        Connectivity::Eight => 1,
+    };
+    let mut parent: Vec<usize> = (0..runs.len()).collect();
+    for y in 1..h {
+        let mut first_above = row_start[y - 1];
+        for r in row_start[y]..row_start[y + 1] {
+            let (_, x0, x1) = runs[r];
+            while first_above < row_start[y] && runs[first_above].2 + reach <= x0 {
+                first_above += 1;
+            }
+            let mut a = first_above;
+            while a < row_start[y] && runs[a].1 < x1 + reach {
+                union(&mut parent, a, r);
+                a += 1;
+            }
+        }
+    }
+    let mut labels = Grid::new(w, h, 0u32);
+    let mut label_of_root = vec![0u32; runs.len()];
+    let mut sizes = Vec::new();
+    for (r, &(y, x0, x1)) in runs.iter().enumerate() {
+        let root = find(&mut parent, r);
+        if label_of_root[root] == 0 {
+            sizes.push(0);
+            label_of_root[root] = sizes.len() as u32;
+        }
+        let label = label_of_root[root];
+        sizes[label as usize - 1] += x1 - x0;
+        labels.row_mut(y)[x0..x1].fill(label);
+    }
     Components { labels, sizes }
+}
+
+fn find(parent: &mut [usize], mut i: usize) -> usize {
+    while parent[i] != i {
+        parent[i] = parent[parent[i]];
+        i = parent[i];
+    }
+    i
+}
+
+/// Joins two sets, the smaller index becoming the root so roots stay in raster order.
+fn union(parent: &mut [usize], a: usize, b: usize) {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    if ra != rb {
+        let (lo, hi) = (ra.min(rb), ra.max(rb));
+        parent[hi] = lo;
+    }
 }
 
 /// Keeps only the components of at least `min_area` pixels.
@@ -227,7 +273,48 @@ mod tests {
         })
     }
 
+    /// The plain flood fill the run-based labelling must agree with exactly.
+    fn label_components_flood_fill(mask: &Mask, conn: Connectivity) -> Components {
+        let (w, h) = (mask.width(), mask.height());
+        let mut labels = Grid::new(w, h, 0u32);
+        let mut sizes = Vec::new();
+        let mut stack = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                if !mask[(x, y)] || labels[(x, y)] != 0 {
+                    continue;
+                }
+                let label = sizes.len() as u32 + 1;
+                labels[(x, y)] = label;
+                stack.push((x, y));
+                let mut size = 0;
+                while let Some((cx, cy)) = stack.pop() {
+                    size += 1;
+                    for &(dx, dy) in conn.offsets() {
+                        let (nx, ny) = (cx as isize + dx, cy as isize + dy);
+                        if mask.get_signed(nx, ny) == Some(&true) {
+                            let (nx, ny) = (nx as usize, ny as usize);
+                            if labels[(nx, ny)] == 0 {
+                                labels[(nx, ny)] = label;
+                                stack.push((nx, ny));
+                            }
+                        }
+                    }
+                }
+                sizes.push(size);
+            }
+        }
+        Components { labels, sizes }
+    }
+
     proptest! {
+        #[test]
+        fn matches_flood_fill(m in arb_mask()) {
+            for conn in [Connectivity::Four, Connectivity::Eight] {
+                prop_assert_eq!(label_components(&m, conn), label_components_flood_fill(&m, conn));
+            }
+        }
+
         #[test]
         fn sizes_sum_to_count_and_labels_are_consistent(m in arb_mask()) {
             for conn in [Connectivity::Four, Connectivity::Eight] {

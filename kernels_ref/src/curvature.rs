@@ -1,7 +1,7 @@
 //! Principal curvatures of a Monge patch `z = f(x, y)` from its first and second derivatives.
 
 use crate::bspline_surface::SurfaceMaps;
-use crate::grid::Grid;
+use crate::grid::{Grid, Mask};
 use rayon::prelude::*;
 
 /// Principal curvatures `(k1, k2)`, `k1 >= k2`, of the graph of `z` with its normal pointing
@@ -27,12 +27,16 @@ pub fn principal_curvatures(zx: f64, zy: f64, zxx: f64, zxy: f64, zyy: f64) -> (
     (mean + disc, mean - disc)
 }
 
-/// The two principal curvature maps (`k1 >= k2` at every pixel), in f32.
-pub fn curvature_maps(s: &SurfaceMaps) -> (Grid<f32>, Grid<f32>) {
+/// The two principal curvature maps (`k1 >= k2`) inside `region`, NaN outside (the stages
+/// after this one look at the garment only, and the square roots are the costly part).
+pub fn curvature_maps(s: &SurfaceMaps, region: &Mask) -> (Grid<f32>, Grid<f32>) {
     let (w, h) = (s.z.width(), s.z.height());
     let (k1, k2): (Vec<f32>, Vec<f32>) = (0..w * h)
         .into_par_iter()
         .map(|i| {
+            if !region.data()[i] {
+                return (f32::NAN, f32::NAN);
+            }
             let d = |g: &Grid<f32>| g.data()[i] as f64;
             let (a, b) = principal_curvatures(d(&s.zx), d(&s.zy), d(&s.zxx), d(&s.zxy), d(&s.zyy));
             (a as f32, b as f32)

@@ -103,24 +103,28 @@ pub fn nearest_feature(features: &Mask) -> NearestFeature {
         return NearestFeature { dist2, nearest };
     }
 
-    // Pass 1: columns are strided in a row-major grid, so each task gathers one column.
-    let column_rows: Vec<Vec<Option<usize>>> =
-        (0..w).into_par_iter().map(|x| nearest_row_in_column(features, x)).collect();
+    // Pass 1: for every pixel, the row of the nearest feature in its column (u32::MAX: none),
+    // swept row by row so memory is read in order.
+    let column_rows = nearest_row_in_columns(features);
 
-    // Pass 2: one row per task, over the column results.
+    // Pass 2: one row per task, over the column results; buffers are reused per thread.
     dist2
         .data_mut()
         .par_chunks_mut(w)
         .zip(nearest.data_mut().par_chunks_mut(w))
         .enumerate()
-        .for_each(|(y, (d_row, n_row))| {
+        .for_each_init(Envelope::default, |env, (y, (d_row, n_row))| {
+            let rows = column_rows.row(y);
             // f(q) = squared vertical distance from (q, y) to the nearest feature of column q.
-            let f: Vec<Option<i64>> = column_rows
-                .iter()
-                .map(|col| col[y].map(|r| square(r.abs_diff(y) as i64)))
-                .collect();
-            for (x, q) in lower_envelope_argmin(&f).into_iter().enumerate() {
-                if let (Some(q), Some(r)) = (q, q.and_then(|q| column_rows[q][y])) {
+            env.f.clear();
+            env.f.extend(
+                rows.iter()
+                    .map(|&r| (r != u32::MAX).then(|| square((r as usize).abs_diff(y) as i64))),
+            );
+            env.argmin();
+            for (x, &q) in env.best.iter().enumerate() {
+                if q != usize::MAX {
+                    let r = rows[q] as usize;
                     let d2 = square(r.abs_diff(y) as i64) + square(x.abs_diff(q) as i64);
                     d_row[x] = d2 as f32;
                     n_row[x] = (r * w + q) as u32;
@@ -134,26 +138,30 @@ fn square(v: i64) -> i64 {
     v * v
 }
 
-/// For each row `y`, the row of the nearest feature pixel in column `x` (`None`: empty column).
-fn nearest_row_in_column(features: &Mask, x: usize) -> Vec<Option<usize>> {
-    let h = features.height();
-    let mut rows = vec![None; h];
-    // Forward sweep: nearest feature at or above; backward sweep: keep whichever is closer.
-    let mut last = None;
-    for (y, slot) in rows.iter_mut().enumerate() {
-        if features[(x, y)] {
-            last = Some(y);
+/// For each pixel, the row of the nearest feature pixel in its own column (`u32::MAX`: the
+/// column is empty): a downward sweep remembers the last feature row of every column, an
+/// upward sweep replaces it where the next feature below is strictly closer.
+fn nearest_row_in_columns(features: &Mask) -> Grid<u32> {
+    let (w, h) = (features.width(), features.height());
+    let mut rows = Grid::new(w, h, u32::MAX);
+    let mut last = vec![u32::MAX; w];
+    for y in 0..h {
+        for x in 0..w {
+            if features[(x, y)] {
+                last[x] = y as u32;
+            }
         }
-        *slot = last;
+        rows.row_mut(y).copy_from_slice(&last);
     }
-    let mut next = None;
+    let mut next = vec![u32::MAX; w];
     for y in (0..h).rev() {
-        if features[(x, y)] {
-            next = Some(y);
-        }
-        if let Some(n) = next {
-            if rows[y].is_none_or(|above| n - y < y - above) {
-                rows[y] = Some(n);
+        for x in 0..w {
+            if features[(x, y)] {
+                next[x] = y as u32;
+            }
+            let (above, below) = (rows[(x, y)], next[x]);
+            if below != u32::MAX && (above == u32::MAX || below as usize - y < y - above as usize) {
+                rows[(x, y)] = below;
             }
         }
     }
@@ -184,42 +192,64 @@ impl Ratio {
     }
 }
 
-/// 1-D step of Felzenszwalb & Huttenlocher: for each `x`, the `q` minimising
-/// `f[q] + (x - q)^2` over the defined `f[q]`; `None` everywhere when no `f[q]` is defined.
-fn lower_envelope_argmin(f: &[Option<i64>]) -> Vec<Option<usize>> {
-    // Parabolas (vertex, height) in the envelope, left to right; `starts[k]` is where
-    // `envelope[k + 1]` becomes the lowest (the first one is lowest from -infinity).
-    let mut envelope: Vec<(usize, i64)> = Vec::new();
-    let mut starts: Vec<Ratio> = Vec::new();
-    for (q, fq) in f.iter().enumerate().filter_map(|(q, fq)| fq.map(|v| (q, v))) {
-        while let Some(&(p, fp)) = envelope.last() {
-            let s = Ratio::intersection(p, fp, q, fq);
-            match starts.last() {
-                // The new parabola undercuts the last one everywhere it was lowest: drop it.
-                Some(&z) if s.le(z) => {
-                    envelope.pop();
-                    starts.pop();
-                }
-                _ => {
-                    starts.push(s);
-                    break;
+/// Buffers of the 1-D step, kept between rows.
+#[derive(Default)]
+struct Envelope {
+    /// Input: `f[q]`, `None` where column `q` has no feature.
+    f: Vec<Option<i64>>,
+    /// Parabolas (vertex, height) in the envelope, left to right.
+    parabolas: Vec<(usize, i64)>,
+    /// `starts[k]`: where `parabolas[k + 1]` becomes the lowest.
+    starts: Vec<Ratio>,
+    /// Output: for each `x`, the `q` minimising `f[q] + (x - q)^2` (`usize::MAX`: no `f[q]`).
+    best: Vec<usize>,
+}
+
+impl Envelope {
+    /// 1-D step of Felzenszwalb & Huttenlocher: the lower envelope of the parabolas
+    /// `f[q] + (x - q)^2`, then its argmin at every integer `x`.
+    fn argmin(&mut self) {
+        let (envelope, starts) = (&mut self.parabolas, &mut self.starts);
+        envelope.clear();
+        starts.clear();
+        for (q, fq) in self.f.iter().enumerate().filter_map(|(q, fq)| fq.map(|v| (q, v))) {
+            while let Some(&(p, fp)) = envelope.last() {
+                let s = Ratio::intersection(p, fp, q, fq);
+                match starts.last() {
+                    // The new parabola undercuts the last one everywhere it was lowest.
+                    Some(&z) if s.le(z) => {
+                        envelope.pop();
+                        starts.pop();
+                    }
+                    _ => {
+                        starts.push(s);
+                        break;
+                    }
                 }
             }
+            envelope.push((q, fq));
         }
-        envelope.push((q, fq));
-    }
-    if envelope.is_empty() {
-        return vec![None; f.len()];
-    }
-    let mut k = 0;
-    (0..f.len())
-        .map(|x| {
+        self.best.clear();
+        if envelope.is_empty() {
+            self.best.resize(self.f.len(), usize::MAX);
+            return;
+        }
+        let mut k = 0;
+        for x in 0..self.f.len() {
             while k < starts.len() && starts[k].lt_int(x as i64) {
                 k += 1;
             }
-            Some(envelope[k].0)
-        })
-        .collect()
+            self.best.push(envelope[k].0);
+        }
+    }
+}
+
+/// The 1-D step on one array, for tests: `None` everywhere when no `f[q]` is defined.
+#[cfg(test)]
+fn lower_envelope_argmin(f: &[Option<i64>]) -> Vec<Option<usize>> {
+    let mut env = Envelope { f: f.to_vec(), ..Envelope::default() };
+    env.argmin();
+    env.best.iter().map(|&q| (q != usize::MAX).then_some(q)).collect()
 }
 
 #[cfg(test)]

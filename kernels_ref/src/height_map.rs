@@ -115,9 +115,13 @@ pub fn height_map(
         }),
         None => valid.clone(),
     };
-    let nearest = nearest_feature(&has_data).nearest;
-    let height =
-        Grid::from_fn(depth.width(), depth.height(), |x, y| raw.data()[nearest[(x, y)] as usize]);
+    // Every pixel is its own nearest when nothing is missing: skip the distance transform.
+    let nearest = if has_data.count() == has_data.len() {
+        Grid::from_fn(depth.width(), depth.height(), |x, y| (y * depth.width() + x) as u32)
+    } else {
+        nearest_feature(&has_data).nearest
+    };
+    let height = nearest.map(|&i| raw.data()[i as usize]);
     let garment = match labels {
         Some(l) => l.map(|&v| v == LABEL_GARMENT),
         None => {

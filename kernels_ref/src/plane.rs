@@ -79,6 +79,9 @@ pub struct PlaneParams {
     pub inlier_threshold_mm: f64,
     /// Candidate pixels RANSAC scores each hypothesis on (an evenly strided subsample).
     pub max_samples: usize,
+    /// Candidate pixels the refits and the RMS use (an evenly strided subsample): a plane has
+    /// three unknowns, so 200 000 points pin it far below the sensor's noise.
+    pub max_fit_points: usize,
     /// Total-least-squares refits on the inliers after RANSAC.
     pub refinements: usize,
     pub seed: u64,
@@ -90,6 +93,7 @@ impl Default for PlaneParams {
             ransac_iterations: 256,
             inlier_threshold_mm: 5.0,
             max_samples: 20_000,
+            max_fit_points: 200_000,
             refinements: 3,
             seed: 0,
         }
@@ -104,8 +108,8 @@ impl PlaneParams {
         if !(self.inlier_threshold_mm.is_finite() && self.inlier_threshold_mm > 0.0) {
             return Err("plane.inlier_threshold_mm must be a positive number".into());
         }
-        if self.max_samples < 3 {
-            return Err("plane.max_samples must be at least 3".into());
+        if self.max_samples < 3 || self.max_fit_points < 3 {
+            return Err("plane.max_samples and plane.max_fit_points must be at least 3".into());
         }
         Ok(())
     }
@@ -127,7 +131,7 @@ pub fn fit_table_plane(
     cam: &Intrinsics,
     p: &PlaneParams,
 ) -> Option<PlaneFit> {
-    let points = candidate_points(depth, candidates, cam);
+    let points = candidate_points(depth, candidates, cam, p.max_fit_points);
     if points.len() < 3 {
         return None;
     }
@@ -183,18 +187,27 @@ pub fn height_above_plane(depth: &Grid<f32>, plane: &Plane, cam: &Intrinsics) ->
     out
 }
 
-fn candidate_points(depth: &Grid<f32>, candidates: &Mask, cam: &Intrinsics) -> Vec<[f64; 3]> {
+/// Back-projected candidate pixels, every `k`-th in raster order so that at most `max` remain.
+fn candidate_points(
+    depth: &Grid<f32>,
+    candidates: &Mask,
+    cam: &Intrinsics,
+    max: usize,
+) -> Vec<[f64; 3]> {
+    let usable = |i: usize| candidates.data()[i] && depth.data()[i].is_finite();
+    let count = (0..depth.len()).into_par_iter().filter(|&i| usable(i)).count();
+    let stride = count.div_ceil(max.max(1)).max(1);
     let w = depth.width();
-    (0..depth.height())
-        .into_par_iter()
-        .flat_map_iter(|y| {
-            (0..w).filter_map(move |x| {
-                let z = depth[(x, y)];
-                (candidates[(x, y)] && z.is_finite())
-                    .then(|| cam.backproject(x as f64, y as f64, z as f64))
-            })
-        })
-        .collect()
+    let mut points = Vec::with_capacity(count / stride + 1);
+    let mut seen = 0usize;
+    for i in (0..depth.len()).filter(|&i| usable(i)) {
+        if seen % stride == 0 {
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            points.push(cam.backproject(x, y, depth.data()[i] as f64));
+        }
+        seen += 1;
+    }
+    points
 }
 
 /// The plane minimising the sum of squared perpendicular distances: through the centroid,

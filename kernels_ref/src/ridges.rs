@@ -13,7 +13,7 @@
 //! derivative, so the defaults are a little lower (see `RidgeParams::default`).
 
 use crate::bspline_surface::{BSplineSurface, SurfaceParams};
-use crate::curvature::curvature_maps;
+use crate::curvature::principal_curvatures;
 use crate::grid::{Grid, Mask};
 use crate::thinning::thin;
 
@@ -52,22 +52,26 @@ impl RidgeParams {
     }
 }
 
-/// Pixels whose ridge strength `-k2` exceeds `threshold`.
+/// Whether the ridge strength `-k2` exceeds `threshold` (NaN, where k2 was not evaluated, does
+/// not).
 ///
 /// ```
-/// use kernels_ref::{grid::Grid, ridges::strong_ridge};
-/// let k2 = Grid::from_vec(3, 1, vec![-0.1f32, -0.01, 0.2]);
-/// assert_eq!(strong_ridge(&k2, 0.05).data(), &[true, false, false]);
+/// use kernels_ref::ridges::is_strong_ridge;
+/// assert!(is_strong_ridge(-0.1, 0.05));
+/// assert!(!is_strong_ridge(-0.01, 0.05) && !is_strong_ridge(0.2, 0.05));
+/// assert!(!is_strong_ridge(f32::NAN, 0.05));
 /// ```
-pub fn strong_ridge(k2: &Grid<f32>, threshold: f64) -> Mask {
-    k2.map(|&k| (-k as f64) > threshold)
+pub fn is_strong_ridge(k2: f32, threshold: f64) -> bool {
+    (-k2 as f64) > threshold
 }
 
 /// The minimum principal curvature `k2` at each coarser level `1..levels` (level 0 is the
-/// caller's own surface), from fits of `height` with growing control spacing.
+/// caller's own surface), from fits of `height` with growing control spacing; evaluated in
+/// `region` only (NaN elsewhere).
 pub fn coarse_level_k2(
     height: &Grid<f32>,
     has_data: &Mask,
+    region: &Mask,
     surface: &SurfaceParams,
     p: &RidgeParams,
     pixel_mm: f64,
@@ -78,34 +82,43 @@ pub fn coarse_level_k2(
             let params = SurfaceParams { control_spacing_px: spacing, ..surface.clone() };
             // A level too coarse for the image contributes nothing rather than failing.
             let fit = BSplineSurface::fit_weighted(height, has_data, &params)?;
-            Some(curvature_maps(&fit.maps(pixel_mm)).1)
+            let k2 = fit.map_derivatives(pixel_mm, region, |d| {
+                principal_curvatures(d[1], d[2], d[3], d[4], d[5]).1 as f32
+            });
+            Some(Grid::from_fn(k2.width(), k2.height(), |x, y| {
+                if region[(x, y)] {
+                    k2[(x, y)]
+                } else {
+                    f32::NAN
+                }
+            }))
         })
         .collect()
 }
 
-/// The thinned ridge map: `k2_levels[l]` thresholded at `thresholds[l]`, OR-ed, kept where
-/// `classes` (filtered shape-index classes) is allowed and `garment` is set, thinned.
-pub fn ridges(
-    k2_levels: &[Grid<f32>],
-    classes: &Grid<u8>,
-    garment: &Mask,
-    p: &RidgeParams,
-) -> Mask {
-    let mut any = Mask::new(classes.width(), classes.height(), false);
-    for (k2, &t) in k2_levels.iter().zip(&p.thresholds) {
-        for (a, s) in any.data_mut().iter_mut().zip(strong_ridge(k2, t).data()) {
-            *a |= *s;
-        }
+/// Pixels that may become ridge pixels: in the garment, with an allowed (filtered)
+/// shape-index class. The coarse levels need their curvature there only.
+pub fn ridge_candidates(classes: &Grid<u8>, garment: &Mask, p: &RidgeParams) -> Mask {
+    Grid::from_fn(classes.width(), classes.height(), |x, y| {
+        garment[(x, y)] && p.classes.contains(&classes[(x, y)])
+    })
+}
+
+/// The thinned ridge map: `k2_levels[l]` thresholded at `thresholds[l]`, OR-ed, kept on the
+/// `candidates` of [`ridge_candidates`], thinned.
+pub fn ridges(k2_levels: &[Grid<f32>], candidates: &Mask, p: &RidgeParams) -> Mask {
+    let mut kept = candidates.clone();
+    for (i, keep) in kept.data_mut().iter_mut().enumerate() {
+        *keep &=
+            k2_levels.iter().zip(&p.thresholds).any(|(k2, &t)| is_strong_ridge(k2.data()[i], t));
     }
-    let kept = Grid::from_fn(classes.width(), classes.height(), |x, y| {
-        any[(x, y)] && garment[(x, y)] && p.classes.contains(&classes[(x, y)])
-    });
     thin(&kept)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::curvature::curvature_maps;
     use crate::shape_index::{shape_class, shape_index};
 
     #[test]
@@ -120,14 +133,15 @@ mod tests {
         let sp = SurfaceParams { control_spacing_px: 8.0, ..SurfaceParams::default() };
         let rp = RidgeParams::default();
         let fit = BSplineSurface::fit_weighted(&height, &has, &sp).unwrap();
-        let (k1, k2) = curvature_maps(&fit.maps(1.0));
+        let (k1, k2) = curvature_maps(&fit.maps(1.0), &has);
         let classes = Grid::from_fn(w, h, |x, y| {
             shape_class(shape_index(k1[(x, y)] as f64, k2[(x, y)] as f64))
         });
+        let candidates = ridge_candidates(&classes, &has, &rp);
         let mut levels = vec![k2];
-        levels.extend(coarse_level_k2(&height, &has, &sp, &rp, 1.0));
+        levels.extend(coarse_level_k2(&height, &has, &candidates, &sp, &rp, 1.0));
         assert_eq!(levels.len(), 3);
-        let r = ridges(&levels, &classes, &has, &rp);
+        let r = ridges(&levels, &candidates, &rp);
         assert!(r.count() > 0);
         // Away from the band ends (see below), every ridge pixel sits on a crest.
         for y in 20..h - 20 {

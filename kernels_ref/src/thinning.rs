@@ -37,20 +37,26 @@ pub fn thin(mask: &Mask) -> Mask {
 /// [`thin`], also returning how many cleanup removals had to cut a curve (see module docs).
 fn thin_counting_forced(mask: &Mask) -> (Mask, usize) {
     let mut out = mask.clone();
+    // Only set pixels can change, so each pass visits them alone (in raster order), not the
+    // whole image: a thin ridge map is a few percent of a frame.
+    let w = out.width();
+    let mut live: Vec<(usize, usize)> =
+        (0..out.len()).filter(|&i| out.data()[i]).map(|i| (i % w, i / w)).collect();
     let mut forced = 0;
     // The 2x2 cleanup can expose pixels Guo-Hall would delete, so alternate until neither
     // changes anything; that also makes `thin` idempotent.
     loop {
         loop {
-            let changed_first = guo_hall_subiteration(&mut out, Subiteration::First);
-            let changed_second = guo_hall_subiteration(&mut out, Subiteration::Second);
+            let changed_first = guo_hall_subiteration(&mut out, &mut live, Subiteration::First);
+            let changed_second = guo_hall_subiteration(&mut out, &mut live, Subiteration::Second);
             if !changed_first && !changed_second {
                 break;
             }
         }
-        let before = out.count();
-        forced += remove_2x2_blocks(&mut out);
-        if out.count() == before {
+        let before = live.len();
+        forced += remove_2x2_blocks(&mut out, &live);
+        live.retain(|&p| out[p]);
+        if live.len() == before {
             break;
         }
     }
@@ -103,46 +109,48 @@ fn guo_hall_deletes(n: &[bool; 8], sub: Subiteration) -> bool {
     crossing_number(n) == 1 && (2..=3).contains(&n_p) && !m
 }
 
-/// One parallel Guo-Hall subiteration: decide every deletion on the unchanged image, then
-/// apply them. Returns whether anything was deleted.
-fn guo_hall_subiteration(mask: &mut Mask, sub: Subiteration) -> bool {
-    let (w, h) = (mask.width(), mask.height());
-    let mut doomed = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            if mask[(x, y)] && guo_hall_deletes(&neighbours(mask, x, y), sub) {
-                doomed.push((x, y));
-            }
+/// One parallel Guo-Hall subiteration over the set pixels `live`: decide every deletion on
+/// the unchanged image, then apply them. Returns whether anything was deleted.
+fn guo_hall_subiteration(
+    mask: &mut Mask,
+    live: &mut Vec<(usize, usize)>,
+    sub: Subiteration,
+) -> bool {
+    let doomed: Vec<bool> =
+        live.iter().map(|&(x, y)| guo_hall_deletes(&neighbours(mask, x, y), sub)).collect();
+    let mut any = false;
+    for (&p, &d) in live.iter().zip(&doomed) {
+        if d {
+            mask[p] = false;
+            any = true;
         }
     }
-    for &p in &doomed {
-        mask[p] = false;
-    }
-    !doomed.is_empty()
+    let mut keep = doomed.iter().map(|d| !d);
+    live.retain(|_| keep.next().unwrap_or(true));
+    any
 }
 
 /// Sequential cleanup: deletes one pixel of every full 2x2 block, preferring a simple one.
-/// Deleting never creates a block, so one raster pass leaves none. Returns the number of
-/// blocks that had no simple pixel (a curve was cut there).
-fn remove_2x2_blocks(mask: &mut Mask) -> usize {
-    let (w, h) = (mask.width(), mask.height());
+/// Blocks are visited by their lower-right pixel in raster order (`live` lists the set pixels
+/// in raster order). Deleting never creates a block, so one pass leaves none. Returns the
+/// number of blocks that had no simple pixel (a curve was cut there).
+fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> usize {
     let mut forced = 0;
-    for y in 1..h {
-        for x in 1..w {
-            let block = [(x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)];
-            if !block.iter().all(|&p| mask[p]) {
-                continue;
-            }
-            let simple = block
-                .iter()
-                .copied()
-                .find(|&(bx, by)| crossing_number(&neighbours(mask, bx, by)) == 1);
-            let victim = simple.unwrap_or_else(|| {
-                forced += 1;
-                block[0]
-            });
-            mask[victim] = false;
+    for &(x, y) in live {
+        if x == 0 || y == 0 {
+            continue;
         }
+        let block = [(x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)];
+        if !block.iter().all(|&p| mask[p]) {
+            continue;
+        }
+        let simple =
+            block.iter().copied().find(|&(bx, by)| crossing_number(&neighbours(mask, bx, by)) == 1);
+        let victim = simple.unwrap_or_else(|| {
+            forced += 1;
+            block[0]
+        });
+        mask[victim] = false;
     }
     forced
 }
