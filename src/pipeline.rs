@@ -8,7 +8,7 @@ use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps};
 use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
-use kernels_ref::distance_transform::nearest_feature;
+use kernels_ref::distance_transform::nearest_feature_for;
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMap};
 use kernels_ref::lbp::lbp_features;
@@ -148,16 +148,12 @@ pub fn extract_features(
     let contour_map = contours(&laplacian(&surface.zxx, &surface.zyy), &hm.garment, &p.contours);
     t.lap("contours");
 
-    let nearest = nearest_feature(&contour_map).nearest;
+    let nearest = nearest_feature_for(&contour_map, &ridge_map);
     let tsd = tsd_histogram(&ridge_map, &nearest, &surface.z, &p.tsd);
     drop(nearest);
     t.lap("tsd");
 
-    let usable = Grid::from_vec(
-        w,
-        h,
-        hm.has_data.data().iter().zip(hm.garment.data()).map(|(d, g)| *d && *g).collect(),
-    );
+    let usable = Grid::par_from_fn(w, h, |x, y| hm.has_data[(x, y)] && hm.garment[(x, y)]);
     let bsp = bsp_descriptors(&hm.height, &usable, &ridge_map, &p.bsp);
     t.lap("bsp");
 

@@ -181,17 +181,19 @@ pub fn remove_small_components(mask: &Mask, min_area: usize, conn: Connectivity)
 /// assert_eq!(fill_holes(&ring), Mask::new(3, 3, true));
 /// ```
 pub fn fill_holes(mask: &Mask) -> Mask {
+    if mask.is_empty() {
+        return mask.clone();
+    }
     let background = mask.map(|&b| !b);
     let comps = label_components(&background, Connectivity::Four);
     let (w, h) = (mask.width(), mask.height());
     let mut touches_border = vec![false; comps.count()];
-    for y in 0..h {
-        for x in 0..w {
-            let l = comps.labels[(x, y)];
-            let on_border = x == 0 || y == 0 || x + 1 == w || y + 1 == h;
-            if l != 0 && on_border {
-                touches_border[l as usize - 1] = true;
-            }
+    let rows = [0, h.saturating_sub(1)].into_iter().flat_map(|y| (0..w).map(move |x| (x, y)));
+    let cols = [0, w.saturating_sub(1)].into_iter().flat_map(|x| (0..h).map(move |y| (x, y)));
+    for (x, y) in rows.chain(cols) {
+        let l = comps.labels[(x, y)];
+        if l != 0 {
+            touches_border[l as usize - 1] = true;
         }
     }
     comps.labels.map(|&l| l == 0 || !touches_border[l as usize - 1])
@@ -200,13 +202,8 @@ pub fn fill_holes(mask: &Mask) -> Mask {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::mask_from;
     use proptest::prelude::*;
-
-    fn mask_from(rows: &[&str]) -> Mask {
-        let h = rows.len();
-        let w = rows.first().map_or(0, |r| r.len());
-        Mask::from_fn(w, h, |x, y| rows[y].as_bytes()[x] == b'#')
-    }
 
     #[test]
     fn diagonal_blobs_join_only_with_eight() {

@@ -34,11 +34,7 @@ impl ContourParams {
 
 /// The Laplacian map `zxx + zyy`.
 pub fn laplacian(zxx: &Grid<f32>, zyy: &Grid<f32>) -> Grid<f32> {
-    Grid::from_vec(
-        zxx.width(),
-        zxx.height(),
-        zxx.data().iter().zip(zyy.data()).map(|(a, b)| a + b).collect(),
-    )
+    Grid::par_from_fn(zxx.width(), zxx.height(), |x, y| zxx[(x, y)] + zyy[(x, y)])
 }
 
 /// Unthinned zero-crossings of `lap` with at least `min_contrast` across the pair.
@@ -49,32 +45,27 @@ pub fn laplacian(zxx: &Grid<f32>, zyy: &Grid<f32>) -> Grid<f32> {
 /// assert_eq!(zero_crossings(&lap, 0.01).data(), &[false, true, false, false]);
 /// ```
 pub fn zero_crossings(lap: &Grid<f32>, min_contrast: f64) -> Mask {
-    let (w, h) = (lap.width(), lap.height());
-    let mut out = Mask::new(w, h, false);
-    for y in 0..h {
-        for x in 0..w {
-            let a = lap[(x, y)];
-            for (nx, ny) in [(x + 1, y), (x, y + 1)] {
-                let Some(&b) = lap.get(nx, ny) else { continue };
-                let crosses = (a < 0.0 && b >= 0.0) || (a >= 0.0 && b < 0.0);
-                if crosses && ((a - b).abs() as f64) > min_contrast {
-                    let pick = if a.abs() <= b.abs() { (x, y) } else { (nx, ny) };
-                    out[pick] = true;
-                }
-            }
-        }
-    }
-    out
+    // Written per pixel (is it the marked one of a crossing pair with any 4-neighbour?) so
+    // rows are independent: the pair (a, b), b right of or below a, marks a if |a| <= |b|.
+    let crossing = |a: f32, b: f32| {
+        ((a < 0.0 && b >= 0.0) || (a >= 0.0 && b < 0.0)) && ((a - b).abs() as f64) > min_contrast
+    };
+    Grid::par_from_fn(lap.width(), lap.height(), |x, y| {
+        let a = lap[(x, y)];
+        let after = [lap.get(x + 1, y), lap.get(x, y + 1)];
+        let before = [
+            x.checked_sub(1).and_then(|l| lap.get(l, y)),
+            y.checked_sub(1).and_then(|u| lap.get(x, u)),
+        ];
+        after.into_iter().flatten().any(|&b| crossing(a, b) && a.abs() <= b.abs())
+            || before.into_iter().flatten().any(|&b| crossing(b, a) && a.abs() < b.abs())
+    })
 }
 
 /// The thinned contour map inside `garment`.
 pub fn contours(lap: &Grid<f32>, garment: &Mask, p: &ContourParams) -> Mask {
     let z = zero_crossings(lap, p.min_contrast);
-    let inside = Grid::from_vec(
-        z.width(),
-        z.height(),
-        z.data().iter().zip(garment.data()).map(|(a, g)| *a && *g).collect(),
-    );
+    let inside = Grid::par_from_fn(z.width(), z.height(), |x, y| z[(x, y)] && garment[(x, y)]);
     thin(&inside)
 }
 
@@ -82,12 +73,12 @@ pub fn contours(lap: &Grid<f32>, garment: &Mask, p: &ContourParams) -> Mask {
 mod tests {
     use super::*;
     use crate::bspline_surface::{BSplineSurface, SurfaceParams};
+    use crate::test_support::sine_wrinkles;
 
     #[test]
     fn sine_wrinkle_contours_lie_on_the_inflection_lines() {
         let (w, h, a, l) = (240usize, 40usize, 10.0f64, 80.0f64);
-        let tau = std::f64::consts::TAU;
-        let height = Grid::from_fn(w, h, |x, _| (a * (tau * x as f64 / l).sin()) as f32);
+        let height = sine_wrinkles(w, h, a, l);
         let fit = BSplineSurface::fit_weighted(
             &height,
             &Mask::new(w, h, true),

@@ -134,38 +134,102 @@ pub fn nearest_feature(features: &Mask) -> NearestFeature {
     NearestFeature { dist2, nearest }
 }
 
+/// The nearest feature pixel (linear index, `u32::MAX`: none or not computed) of every pixel
+/// in the bounding box of `features` and `queries`. Exact there, because every feature lies
+/// inside the box; cheaper than [`nearest_feature`] on the whole frame when both masks cover
+/// part of it (ridges and contours of a garment).
+///
+/// ```
+/// use kernels_ref::distance_transform::nearest_feature_for;
+/// use kernels_ref::grid::Mask;
+/// let (mut f, mut q) = (Mask::new(10, 10, false), Mask::new(10, 10, false));
+/// f[(2, 3)] = true;
+/// q[(5, 7)] = true;
+/// assert_eq!(nearest_feature_for(&f, &q)[(5, 7)], 3 * 10 + 2);
+/// ```
+pub fn nearest_feature_for(features: &Mask, queries: &Mask) -> Grid<u32> {
+    let w = features.width();
+    let mut out = Grid::new(w, features.height(), u32::MAX);
+    let Some((x0, y0, x1, y1)) = bounding_box(features, queries) else { return out };
+    let crop = Grid::par_from_fn(x1 - x0, y1 - y0, |x, y| features[(x0 + x, y0 + y)]);
+    let near = nearest_feature(&crop).nearest;
+    let cw = crop.width();
+    for y in 0..crop.height() {
+        for (x, &n) in near.row(y).iter().enumerate() {
+            if n != u32::MAX {
+                let (fx, fy) = (n as usize % cw + x0, n as usize / cw + y0);
+                out[(x0 + x, y0 + y)] = (fy * w + fx) as u32;
+            }
+        }
+    }
+    out
+}
+
+/// `(x0, y0, x1, y1)` (exclusive ends) around the set pixels of either mask.
+fn bounding_box(a: &Mask, b: &Mask) -> Option<(usize, usize, usize, usize)> {
+    let mut bbox: Option<(usize, usize, usize, usize)> = None;
+    for y in 0..a.height() {
+        for (x, (&p, &q)) in a.row(y).iter().zip(b.row(y)).enumerate() {
+            if p || q {
+                let (x0, y0, x1, _) = bbox.unwrap_or((x, y, x + 1, y + 1));
+                bbox = Some((x0.min(x), y0, x1.max(x + 1), y + 1));
+            }
+        }
+    }
+    bbox
+}
+
 fn square(v: i64) -> i64 {
     v * v
 }
 
 /// For each pixel, the row of the nearest feature pixel in its own column (`u32::MAX`: the
-/// column is empty): a downward sweep remembers the last feature row of every column, an
-/// upward sweep replaces it where the next feature below is strictly closer.
+/// column is empty). Bands of columns run in parallel; within a band a downward sweep
+/// remembers the last feature row of each column and an upward sweep replaces it where the
+/// next feature below is strictly closer, reading rows in memory order.
 fn nearest_row_in_columns(features: &Mask) -> Grid<u32> {
+    const BAND: usize = 128;
     let (w, h) = (features.width(), features.height());
-    let mut rows = Grid::new(w, h, u32::MAX);
-    let mut last = vec![u32::MAX; w];
-    for y in 0..h {
-        for x in 0..w {
-            if features[(x, y)] {
-                last[x] = y as u32;
+    let bands: Vec<Vec<u32>> = (0..w.div_ceil(BAND))
+        .into_par_iter()
+        .map(|b| {
+            let (x0, x1) = (b * BAND, ((b + 1) * BAND).min(w));
+            let bw = x1 - x0;
+            let mut rows = vec![u32::MAX; bw * h];
+            let mut last = vec![u32::MAX; bw];
+            for y in 0..h {
+                for (i, &f) in features.row(y)[x0..x1].iter().enumerate() {
+                    if f {
+                        last[i] = y as u32;
+                    }
+                }
+                rows[y * bw..(y + 1) * bw].copy_from_slice(&last);
             }
+            let mut next = vec![u32::MAX; bw];
+            for y in (0..h).rev() {
+                for (i, &f) in features.row(y)[x0..x1].iter().enumerate() {
+                    if f {
+                        next[i] = y as u32;
+                    }
+                    let (above, below) = (rows[y * bw + i], next[i]);
+                    if below != u32::MAX
+                        && (above == u32::MAX || below as usize - y < y - above as usize)
+                    {
+                        rows[y * bw + i] = below;
+                    }
+                }
+            }
+            rows
+        })
+        .collect();
+    let mut out = Grid::new(w, h, u32::MAX);
+    out.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (b, band) in bands.iter().enumerate() {
+            let (x0, x1) = (b * BAND, ((b + 1) * BAND).min(w));
+            row[x0..x1].copy_from_slice(&band[y * (x1 - x0)..(y + 1) * (x1 - x0)]);
         }
-        rows.row_mut(y).copy_from_slice(&last);
-    }
-    let mut next = vec![u32::MAX; w];
-    for y in (0..h).rev() {
-        for x in 0..w {
-            if features[(x, y)] {
-                next[x] = y as u32;
-            }
-            let (above, below) = (rows[(x, y)], next[x]);
-            if below != u32::MAX && (above == u32::MAX || below as usize - y < y - above as usize) {
-                rows[(x, y)] = below;
-            }
-        }
-    }
-    rows
+    });
+    out
 }
 
 /// An exact fraction `num / den` with `den > 0`: where two parabolas intersect.
@@ -305,6 +369,28 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn cropped_lookup_matches_the_full_transform(
+            (w, h, f, q) in (1usize..30, 1usize..30).prop_flat_map(|(w, h)| (
+                Just(w), Just(h),
+                proptest::collection::vec(proptest::bool::weighted(0.1), w * h),
+                proptest::collection::vec(proptest::bool::weighted(0.1), w * h),
+            ))
+        ) {
+            let (f, q) = (Mask::from_vec(w, h, f), Mask::from_vec(w, h, q));
+            let full = nearest_feature(&f);
+            let near = nearest_feature_for(&f, &q);
+            for i in (0..w * h).filter(|&i| q.data()[i]) {
+                let (x, y) = (i % w, i / w);
+                let d = |n: u32| if n == u32::MAX { f64::INFINITY } else {
+                    let (fx, fy) = (n as usize % w, n as usize / w);
+                    ((fx.abs_diff(x).pow(2) + fy.abs_diff(y).pow(2)) as f64).sqrt()
+                };
+                prop_assert!(near.data()[i] == u32::MAX || f.data()[near.data()[i] as usize]);
+                prop_assert_eq!(d(near.data()[i]), d(full.nearest.data()[i]));
+            }
+        }
+
         #[test]
         fn matches_brute_force_on_sparse_masks(m in arb_sparse_mask()) {
             check_against_brute_force(&m)?;

@@ -1,5 +1,7 @@
 //! A dense row-major 2-D raster, the one image type every stage passes around.
 
+use rayon::prelude::*;
+
 /// Row-major image of `width * height` values; `(x, y)` with `y` pointing down.
 ///
 /// ```
@@ -31,9 +33,16 @@ impl<T: Clone> Grid<T> {
         }
     }
 
-    /// Applies `f` to every value, keeping the shape.
-    pub fn map<U, F: Fn(&T) -> U>(&self, f: F) -> Grid<U> {
-        Grid { width: self.width, height: self.height, data: self.data.iter().map(f).collect() }
+    /// Applies `f` to every value (in parallel), keeping the shape.
+    pub fn map<U: Send, F: Fn(&T) -> U + Sync>(&self, f: F) -> Grid<U>
+    where
+        T: Sync,
+    {
+        Grid {
+            width: self.width,
+            height: self.height,
+            data: self.data.par_iter().map(&f).collect(),
+        }
     }
 }
 
@@ -41,6 +50,22 @@ impl<T> Grid<T> {
     /// Wraps `data` (row-major); panics if its length is not `width * height`, a programming error.
     pub fn from_vec(width: usize, height: usize, data: Vec<T>) -> Self {
         assert_eq!(data.len(), width * height, "grid data length must be width * height");
+        Grid { width, height, data }
+    }
+
+    /// A grid whose value at `(x, y)` is `f(x, y)`, computed in parallel.
+    pub fn par_from_fn<F: Fn(usize, usize) -> T + Sync>(width: usize, height: usize, f: F) -> Self
+    where
+        T: Send + Default + Clone,
+    {
+        let mut data = vec![T::default(); width * height];
+        if width > 0 {
+            data.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+                for (x, v) in row.iter_mut().enumerate() {
+                    *v = f(x, y);
+                }
+            });
+        }
         Grid { width, height, data }
     }
 

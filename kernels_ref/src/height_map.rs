@@ -110,14 +110,14 @@ pub fn height_map(
         fit_table_plane(depth, &candidates, cam, &p.plane).ok_or(HeightMapError::NoTable)?;
     let raw = height_above_plane(depth, &plane.plane, cam);
     let has_data = match labels {
-        Some(l) => Grid::from_fn(depth.width(), depth.height(), |x, y| {
+        Some(l) => Grid::par_from_fn(depth.width(), depth.height(), |x, y| {
             valid[(x, y)] && l[(x, y)] != LABEL_BACKGROUND
         }),
         None => valid.clone(),
     };
     // Every pixel is its own nearest when nothing is missing: skip the distance transform.
     let nearest = if has_data.count() == has_data.len() {
-        Grid::from_fn(depth.width(), depth.height(), |x, y| (y * depth.width() + x) as u32)
+        Grid::par_from_fn(depth.width(), depth.height(), |x, y| (y * depth.width() + x) as u32)
     } else {
         nearest_feature(&has_data).nearest
     };
@@ -125,16 +125,12 @@ pub fn height_map(
     let garment = match labels {
         Some(l) => l.map(|&v| v == LABEL_GARMENT),
         None => {
-            let above = Grid::from_fn(depth.width(), depth.height(), |x, y| {
+            let above = Grid::par_from_fn(depth.width(), depth.height(), |x, y| {
                 has_data[(x, y)] && raw[(x, y)] as f64 > p.garment_threshold_mm
             });
             let above = largest_components(&above, p.min_garment_area, p.min_relative_area);
             // An invalid pixel belongs to the garment when its nearest measured pixel does.
-            let spread = Grid::from_vec(
-                depth.width(),
-                depth.height(),
-                nearest.data().iter().map(|&i| above.data()[i as usize]).collect(),
-            );
+            let spread = nearest.map(|&i| above.data()[i as usize]);
             fill_holes(&spread)
         }
     };

@@ -16,5 +16,7 @@ pub mod pyramid;
 pub mod ridges;
 pub mod rng;
 pub mod shape_index;
+#[cfg(test)]
+mod test_support;
 pub mod thinning;
 pub mod tsd;

@@ -137,17 +137,22 @@ pub fn fit_table_plane(
     }
     let stride = points.len().div_ceil(p.max_samples).max(1);
     let sample: Vec<[f64; 3]> = points.iter().step_by(stride).copied().collect();
+    // Hypotheses are drawn in order from the seed, then scored in parallel; the best is the
+    // first with the highest score, so the result does not depend on scheduling.
     let mut rng = SplitMix64::new(p.seed);
-    let mut best: Option<(usize, Plane)> = None;
-    for _ in 0..p.ransac_iterations {
-        let tri = [0; 3].map(|_| sample[rng.below(sample.len())]);
-        let Some(h) = Plane::through(tri[0], tri[1], tri[2]) else { continue };
-        let score =
-            sample.iter().filter(|&&q| h.height_of(q).abs() < p.inlier_threshold_mm).count();
-        if best.is_none_or(|(s, _)| score > s) {
-            best = Some((score, h));
-        }
-    }
+    let hypotheses: Vec<Plane> = (0..p.ransac_iterations)
+        .filter_map(|_| {
+            let tri = [0; 3].map(|_| sample[rng.below(sample.len())]);
+            Plane::through(tri[0], tri[1], tri[2])
+        })
+        .collect();
+    let scores: Vec<usize> = hypotheses
+        .par_iter()
+        .map(|h| sample.iter().filter(|&&q| h.height_of(q).abs() < p.inlier_threshold_mm).count())
+        .collect();
+    let best = (0..hypotheses.len())
+        .max_by_key(|&i| (scores[i], std::cmp::Reverse(i)))
+        .map(|i| (scores[i], hypotheses[i]));
     let (_, mut plane) = best?;
     for _ in 0..p.refinements {
         let inliers: Vec<[f64; 3]> = points

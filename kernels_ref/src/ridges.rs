@@ -85,7 +85,7 @@ pub fn coarse_level_k2(
             let k2 = fit.map_derivatives(pixel_mm, region, |d| {
                 principal_curvatures(d[1], d[2], d[3], d[4], d[5]).1 as f32
             });
-            Some(Grid::from_fn(k2.width(), k2.height(), |x, y| {
+            Some(Grid::par_from_fn(k2.width(), k2.height(), |x, y| {
                 if region[(x, y)] {
                     k2[(x, y)]
                 } else {
@@ -99,7 +99,7 @@ pub fn coarse_level_k2(
 /// Pixels that may become ridge pixels: in the garment, with an allowed (filtered)
 /// shape-index class. The coarse levels need their curvature there only.
 pub fn ridge_candidates(classes: &Grid<u8>, garment: &Mask, p: &RidgeParams) -> Mask {
-    Grid::from_fn(classes.width(), classes.height(), |x, y| {
+    Grid::par_from_fn(classes.width(), classes.height(), |x, y| {
         garment[(x, y)] && p.classes.contains(&classes[(x, y)])
     })
 }
@@ -120,13 +120,13 @@ mod tests {
     use super::*;
     use crate::curvature::curvature_maps;
     use crate::shape_index::{shape_class, shape_index};
+    use crate::test_support::sine_wrinkles;
 
     #[test]
     fn sine_wrinkles_give_ridges_on_the_crests() {
         // h = A sin(2 pi x / L), 1 px = 1 mm: crests at x = L/4 + kL.
         let (w, h, a, l) = (240usize, 80usize, 10.0f64, 80.0f64);
-        let tau = std::f64::consts::TAU;
-        let height = Grid::from_fn(w, h, |x, _| (a * (tau * x as f64 / l).sin()) as f32);
+        let height = sine_wrinkles(w, h, a, l);
         let has = Mask::new(w, h, true);
         // Control spacing 8 px: the coarsest level (18 px) still resolves an 80 px wavelength;
         // at 36 px (the default 16 px base) it would not, and its crests would shift.

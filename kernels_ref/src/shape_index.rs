@@ -67,7 +67,7 @@ pub fn shape_index_maps(
     garment: &Mask,
     planar_tolerance: f64,
 ) -> (Grid<f32>, Grid<u8>) {
-    let si = Grid::from_fn(k1.width(), k1.height(), |x, y| {
+    let si = Grid::par_from_fn(k1.width(), k1.height(), |x, y| {
         let (a, b) = (k1[(x, y)] as f64, k2[(x, y)] as f64);
         if !garment[(x, y)] || (a.abs() < planar_tolerance && b.abs() < planar_tolerance) {
             f32::NAN

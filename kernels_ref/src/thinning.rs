@@ -37,30 +37,77 @@ pub fn thin(mask: &Mask) -> Mask {
 /// [`thin`], also returning how many cleanup removals had to cut a curve (see module docs).
 fn thin_counting_forced(mask: &Mask) -> (Mask, usize) {
     let mut out = mask.clone();
-    // Only set pixels can change, so each pass visits them alone (in raster order), not the
-    // whole image: a thin ridge map is a few percent of a frame.
-    let w = out.width();
-    let mut live: Vec<(usize, usize)> =
-        (0..out.len()).filter(|&i| out.data()[i]).map(|i| (i % w, i / w)).collect();
     let mut forced = 0;
     // The 2x2 cleanup can expose pixels Guo-Hall would delete, so alternate until neither
     // changes anything; that also makes `thin` idempotent.
     loop {
-        loop {
-            let changed_first = guo_hall_subiteration(&mut out, &mut live, Subiteration::First);
-            let changed_second = guo_hall_subiteration(&mut out, &mut live, Subiteration::Second);
-            if !changed_first && !changed_second {
-                break;
-            }
-        }
-        let before = live.len();
+        guo_hall(&mut out);
+        let live = set_pixels(&out);
         forced += remove_2x2_blocks(&mut out, &live);
-        live.retain(|&p| out[p]);
-        if live.len() == before {
+        if out.count() == live.len() {
             break;
         }
     }
     (out, forced)
+}
+
+/// Set pixels in raster order.
+fn set_pixels(mask: &Mask) -> Vec<(usize, usize)> {
+    let w = mask.width();
+    (0..mask.len()).filter(|&i| mask.data()[i]).map(|i| (i % w, i / w)).collect()
+}
+
+/// Guo-Hall subiterations until nothing changes. A pixel whose 8 neighbours are all set is
+/// never deleted, so each subiteration visits only the set pixels on the region's border;
+/// deleting a pixel puts its set neighbours on the border. The result is the same as visiting
+/// every set pixel each time, at a fraction of the cost for thick regions.
+fn guo_hall(mask: &mut Mask) {
+    let mut queued = Mask::new(mask.width(), mask.height(), false);
+    let mut border: Vec<(usize, usize)> = set_pixels(mask)
+        .into_iter()
+        .filter(|&(x, y)| neighbours(mask, x, y).contains(&false))
+        .collect();
+    for &p in &border {
+        queued[p] = true;
+    }
+    loop {
+        let mut changed = false;
+        for sub in [Subiteration::First, Subiteration::Second] {
+            let doomed: Vec<bool> = border
+                .iter()
+                .map(|&(x, y)| guo_hall_deletes(&neighbours(mask, x, y), sub))
+                .collect();
+            let mut exposed = Vec::new();
+            for (&(x, y), &d) in border.iter().zip(&doomed) {
+                if d {
+                    mask[(x, y)] = false;
+                    changed = true;
+                    for (nx, ny) in neighbour_coords(mask, x, y) {
+                        if mask[(nx, ny)] && !queued[(nx, ny)] {
+                            queued[(nx, ny)] = true;
+                            exposed.push((nx, ny));
+                        }
+                    }
+                }
+            }
+            let mut keep = doomed.iter().map(|d| !d);
+            border.retain(|_| keep.next().unwrap_or(true));
+            border.extend(exposed);
+        }
+        if !changed {
+            break;
+        }
+    }
+}
+
+/// In-image coordinates of the 8 neighbours of `(x, y)`.
+fn neighbour_coords(mask: &Mask, x: usize, y: usize) -> impl Iterator<Item = (usize, usize)> {
+    let (w, h) = (mask.width() as isize, mask.height() as isize);
+    let (x, y) = (x as isize, y as isize);
+    (-1..=1)
+        .flat_map(move |dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
+        .filter(move |&(nx, ny)| (nx, ny) != (x, y) && nx >= 0 && ny >= 0 && nx < w && ny < h)
+        .map(|(nx, ny)| (nx as usize, ny as usize))
 }
 
 #[derive(Clone, Copy)]
@@ -109,27 +156,6 @@ fn guo_hall_deletes(n: &[bool; 8], sub: Subiteration) -> bool {
     crossing_number(n) == 1 && (2..=3).contains(&n_p) && !m
 }
 
-/// One parallel Guo-Hall subiteration over the set pixels `live`: decide every deletion on
-/// the unchanged image, then apply them. Returns whether anything was deleted.
-fn guo_hall_subiteration(
-    mask: &mut Mask,
-    live: &mut Vec<(usize, usize)>,
-    sub: Subiteration,
-) -> bool {
-    let doomed: Vec<bool> =
-        live.iter().map(|&(x, y)| guo_hall_deletes(&neighbours(mask, x, y), sub)).collect();
-    let mut any = false;
-    for (&p, &d) in live.iter().zip(&doomed) {
-        if d {
-            mask[p] = false;
-            any = true;
-        }
-    }
-    let mut keep = doomed.iter().map(|d| !d);
-    live.retain(|_| keep.next().unwrap_or(true));
-    any
-}
-
 /// Sequential cleanup: deletes one pixel of every full 2x2 block, preferring a simple one.
 /// Blocks are visited by their lower-right pixel in raster order (`live` lists the set pixels
 /// in raster order). Deleting never creates a block, so one pass leaves none. Returns the
@@ -159,13 +185,8 @@ fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> usize {
 mod tests {
     use super::*;
     use crate::components::{label_components, Connectivity};
+    use crate::test_support::mask_from;
     use proptest::prelude::*;
-
-    fn mask_from(rows: &[&str]) -> Mask {
-        let h = rows.len();
-        let w = rows.first().map_or(0, |r| r.len());
-        Mask::from_fn(w, h, |x, y| rows[y].as_bytes()[x] == b'#')
-    }
 
     fn has_2x2_block(m: &Mask) -> bool {
         (1..m.height()).any(|y| {
