@@ -104,37 +104,43 @@ pub fn extract_features(
     let pixel_mm = p.pixel_mm.unwrap_or_else(|| median_garment_depth(depth, &hm.garment) / cam.fx);
     t.lap("height_map");
 
+    // Every later stage looks at the garment only: fit and measure its bounding box plus a
+    // margin, not the whole frame.
+    let (x0, y0, cw, ch) = fit_window(&hm.garment, fit_margin(p));
+    let height = hm.height.crop(x0, y0, cw, ch);
+    let has_data = hm.has_data.crop(x0, y0, cw, ch);
+    let garment = hm.garment.crop(x0, y0, cw, ch);
+
     let too_small = || {
         Error::input(format!(
             "frame {w}x{h} is too small for B-spline control spacing {} px",
             p.surface.control_spacing_px
         ))
     };
-    let fit =
-        BSplineSurface::fit_weighted(&hm.height, &hm.has_data, &p.surface).ok_or_else(too_small)?;
+    let fit = BSplineSurface::fit_weighted(&height, &has_data, &p.surface).ok_or_else(too_small)?;
     let surface = fit.maps(pixel_mm);
     t.lap("bspline_surface");
 
-    let (k1, k2) = curvature_maps(&surface, &hm.garment);
+    let (k1, k2) = curvature_maps(&surface, &garment);
     t.lap("curvature");
 
-    let (si, raw_classes) = shape_index_maps(&k1, &k2, &hm.garment, p.shape_index.planar_tolerance);
+    let (si, raw_classes) = shape_index_maps(&k1, &k2, &garment, p.shape_index.planar_tolerance);
     drop(k1);
     t.lap("shape_index");
 
     let classes = filtered_classes(&raw_classes, &p.shape_index);
     drop(raw_classes);
-    let si_block = si_histogram(&classes, &hm.garment).to_vec();
+    let si_block = si_histogram(&classes, &garment).to_vec();
     t.lap("majority_filter");
 
-    let lbp_block = lbp_features(&hm.height, &hm.garment, &p.lbp);
+    let lbp_block = lbp_features(&height, &garment, &p.lbp);
     t.lap("lbp");
 
-    let candidates = ridge_candidates(&classes, &hm.garment, &p.ridges);
+    let candidates = ridge_candidates(&classes, &garment, &p.ridges);
     let mut k2_levels = vec![k2];
     k2_levels.extend(coarse_level_k2(
-        &hm.height,
-        &hm.has_data,
+        &height,
+        &has_data,
         &candidates,
         &p.surface,
         &p.ridges,
@@ -145,7 +151,7 @@ pub fn extract_features(
     drop(k2_levels);
     t.lap("ridges");
 
-    let contour_map = contours(&laplacian(&surface.zxx, &surface.zyy), &hm.garment, &p.contours);
+    let contour_map = contours(&laplacian(&surface.zxx, &surface.zyy), &garment, &p.contours);
     t.lap("contours");
 
     let nearest = nearest_feature_for(&contour_map, &ridge_map);
@@ -153,17 +159,29 @@ pub fn extract_features(
     drop(nearest);
     t.lap("tsd");
 
-    let usable = Grid::par_from_fn(w, h, |x, y| hm.has_data[(x, y)] && hm.garment[(x, y)]);
-    let bsp = bsp_descriptors(&hm.height, &usable, &ridge_map, &p.bsp);
+    let usable = Grid::par_from_fn(cw, ch, |x, y| has_data[(x, y)] && garment[(x, y)]);
+    let bsp = bsp_descriptors(&height, &usable, &ridge_map, &p.bsp);
     t.lap("bsp");
 
     let (ridge_pixels, contour_pixels) = (ridge_map.count(), contour_map.count());
-    let maps = keep_maps.then(|| Maps {
-        surface,
-        shape_index: si,
-        classes,
-        ridges: ridge_map,
-        contours: contour_map,
+    let maps = keep_maps.then(|| {
+        let full = |g: &Grid<f32>| g.uncrop(x0, y0, w, h, f32::NAN);
+        let mask = |g: &Mask| g.uncrop(x0, y0, w, h, false);
+        let s = &surface;
+        Maps {
+            surface: SurfaceMaps {
+                z: full(&s.z),
+                zx: full(&s.zx),
+                zy: full(&s.zy),
+                zxx: full(&s.zxx),
+                zxy: full(&s.zxy),
+                zyy: full(&s.zyy),
+            },
+            shape_index: full(&si),
+            classes: classes.uncrop(x0, y0, w, h, 0),
+            ridges: mask(&ridge_map),
+            contours: mask(&contour_map),
+        }
     });
     debug_assert_eq!(si_block.len(), SI_CLASSES);
     Ok(FrameFeatures {
@@ -179,6 +197,30 @@ pub fn extract_features(
         timings_ms: t.log,
         maps,
     })
+}
+
+/// Pixels kept around the garment's bounding box for the surface fits: three control spacings
+/// of the coarsest ridge level (a least-squares B-spline's edge effect decays by about half
+/// per spacing, so to an eighth here) plus half a BSP patch.
+fn fit_margin(p: &CheckedParams) -> usize {
+    let coarsest = p.ridges.scale_factor.powi(p.ridges.thresholds.len() as i32 - 1);
+    (3.0 * p.surface.control_spacing_px * coarsest).ceil() as usize + p.bsp.patch_size / 2
+}
+
+/// `(x0, y0, w, h)`: the garment's bounding box grown by `margin` and clipped to the frame,
+/// its corner on even coordinates so the LBP pyramid samples the same pixels as on the frame.
+fn fit_window(garment: &Mask, margin: usize) -> (usize, usize, usize, usize) {
+    let (w, h) = (garment.width(), garment.height());
+    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+    for y in 0..h {
+        for (x, _) in garment.row(y).iter().enumerate().filter(|(_, g)| **g) {
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
+        }
+    }
+    let x0 = x0.saturating_sub(margin) & !1;
+    let y0 = y0.saturating_sub(margin) & !1;
+    let (x1, y1) = ((x1 + margin).min(w), (y1 + margin).min(h));
+    (x0, y0, x1 - x0, y1 - y0)
 }
 
 /// Median depth (mm) of the garment's valid pixels (of all valid pixels if the garment has

@@ -33,6 +33,33 @@ impl<T: Clone> Grid<T> {
         }
     }
 
+    /// The `w x h` window whose top-left pixel is `(x0, y0)`; panics if it leaves the grid
+    /// (a programming error).
+    pub fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> Grid<T> {
+        assert!(x0 + w <= self.width && y0 + h <= self.height, "crop window outside the grid");
+        let mut data = Vec::with_capacity(w * h);
+        for y in y0..y0 + h {
+            data.extend_from_slice(&self.data[y * self.width + x0..y * self.width + x0 + w]);
+        }
+        Grid { width: w, height: h, data }
+    }
+
+    /// A `width x height` grid filled with `fill`, with `self` placed at `(x0, y0)`: the
+    /// inverse of [`crop`](Self::crop).
+    ///
+    /// ```
+    /// use kernels_ref::grid::Grid;
+    /// let g = Grid::from_fn(4, 3, |x, y| x + 10 * y);
+    /// assert_eq!(g.crop(1, 1, 2, 2).uncrop(1, 1, 4, 3, 0).data()[5], 11);
+    /// ```
+    pub fn uncrop(&self, x0: usize, y0: usize, width: usize, height: usize, fill: T) -> Grid<T> {
+        let mut out = Grid::new(width, height, fill);
+        for y in 0..self.height {
+            out.row_mut(y0 + y)[x0..x0 + self.width].clone_from_slice(self.row(y));
+        }
+        out
+    }
+
     /// Applies `f` to every value (in parallel), keeping the shape.
     pub fn map<U: Send, F: Fn(&T) -> U + Sync>(&self, f: F) -> Grid<U>
     where

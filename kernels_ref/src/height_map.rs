@@ -102,12 +102,15 @@ pub fn height_map(
     if invalid_pixels == valid.len() {
         return Err(HeightMapError::NoValidDepth);
     }
+    let table;
     let candidates = match labels {
-        Some(l) => l.map(|&v| v == LABEL_TABLE),
-        None => valid.clone(),
+        Some(l) => {
+            table = l.map(|&v| v == LABEL_TABLE);
+            &table
+        }
+        None => &valid,
     };
-    let plane =
-        fit_table_plane(depth, &candidates, cam, &p.plane).ok_or(HeightMapError::NoTable)?;
+    let plane = fit_table_plane(depth, candidates, cam, &p.plane).ok_or(HeightMapError::NoTable)?;
     let raw = height_above_plane(depth, &plane.plane, cam);
     let has_data = match labels {
         Some(l) => Grid::par_from_fn(depth.width(), depth.height(), |x, y| {
@@ -115,13 +118,12 @@ pub fn height_map(
         }),
         None => valid.clone(),
     };
-    // Every pixel is its own nearest when nothing is missing: skip the distance transform.
-    let nearest = if has_data.count() == has_data.len() {
-        Grid::par_from_fn(depth.width(), depth.height(), |x, y| (y * depth.width() + x) as u32)
-    } else {
-        nearest_feature(&has_data).nearest
+    // Every pixel is its own nearest when nothing is missing: no distance transform, no fill.
+    let nearest = (has_data.count() < has_data.len()).then(|| nearest_feature(&has_data).nearest);
+    let height = match &nearest {
+        Some(n) => n.map(|&i| raw.data()[i as usize]),
+        None => raw.clone(),
     };
-    let height = nearest.map(|&i| raw.data()[i as usize]);
     let garment = match labels {
         Some(l) => l.map(|&v| v == LABEL_GARMENT),
         None => {
@@ -130,8 +132,10 @@ pub fn height_map(
             });
             let above = largest_components(&above, p.min_garment_area, p.min_relative_area);
             // An invalid pixel belongs to the garment when its nearest measured pixel does.
-            let spread = nearest.map(|&i| above.data()[i as usize]);
-            fill_holes(&spread)
+            match &nearest {
+                Some(n) => fill_holes(&n.map(|&i| above.data()[i as usize])),
+                None => fill_holes(&above),
+            }
         }
     };
     if garment.count() == 0 {

@@ -8,6 +8,7 @@
 
 use crate::grid::{Grid, Mask};
 use crate::pyramid::{gaussian_pyramid, mask_pyramid};
+use rayon::prelude::*;
 
 /// Neighbour offsets `(dx, dy)` for bits 0..7: E, SE, S, SW, W, NW, N, NE (y points down).
 ///
@@ -128,18 +129,32 @@ pub fn lbp_bin_table() -> [u8; 256] {
 /// ```
 pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask) -> [u32; LBP_BINS] {
     debug_assert!(img.same_shape(mask), "LBP mask must match the image shape");
-    let mut hist = [0u32; LBP_BINS];
-    for y in 0..img.height() {
-        for x in 0..img.width() {
-            if mask.get(x, y) != Some(&true) {
-                continue;
-            }
-            if let Some(code) = lbp_code(img, x, y) {
-                hist[lbp_bin(code) as usize] += 1;
-            }
-        }
-    }
-    hist
+    // Rows in parallel; integer counts add up the same in any order.
+    (0..img.height())
+        .into_par_iter()
+        .fold(
+            || [0u32; LBP_BINS],
+            |mut hist, y| {
+                for x in 0..img.width() {
+                    if mask.get(x, y) != Some(&true) {
+                        continue;
+                    }
+                    if let Some(code) = lbp_code(img, x, y) {
+                        hist[lbp_bin(code) as usize] += 1;
+                    }
+                }
+                hist
+            },
+        )
+        .reduce(
+            || [0u32; LBP_BINS],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+                a
+            },
+        )
 }
 
 /// How each pyramid level's histogram is normalised.

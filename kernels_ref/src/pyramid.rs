@@ -59,13 +59,13 @@ pub fn reduce(src: &Grid<f32>) -> Grid<f32> {
         return Grid::from_vec(ow, oh, Vec::new());
     }
     // Horizontal pass on every row, even columns only.
-    let horizontal = Grid::from_fn(ow, h, |ox, y| {
+    let horizontal = Grid::par_from_fn(ow, h, |ox, y| {
         let row = src.row(y);
         let x = 2 * ox as isize;
         blur_taps(|k| row[reflect(x + k, w)])
     });
     // Vertical pass on the even rows.
-    Grid::from_fn(ow, oh, |ox, oy| {
+    Grid::par_from_fn(ow, oh, |ox, oy| {
         let y = 2 * oy as isize;
         blur_taps(|k| horizontal[(ox, reflect(y + k, h))])
     })
@@ -81,7 +81,7 @@ pub fn reduce(src: &Grid<f32>) -> Grid<f32> {
 /// ```
 pub fn reduce_mask(mask: &Mask) -> Mask {
     let (ow, oh) = (mask.width().div_ceil(2), mask.height().div_ceil(2));
-    Grid::from_fn(ow, oh, |x, y| mask[(2 * x, 2 * y)])
+    Grid::par_from_fn(ow, oh, |x, y| mask[(2 * x, 2 * y)])
 }
 
 /// `levels` pyramid levels: level 0 is a copy of `src`, level i + 1 is `reduce(level i)`.
