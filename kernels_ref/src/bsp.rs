@@ -115,9 +115,6 @@ pub struct PatchOperator {
     operator: Vec<f64>,
     /// Basis values along one axis (the patch is square, so u and v share them).
     axis: Vec<[f64; BASIS]>,
-    /// `A^T A` of the complete patch: a patch with a few unusable pixels subtracts their rows
-    /// from it instead of summing all the others.
-    gram: Mat<f64>,
 }
 
 impl PatchOperator {
@@ -138,13 +135,12 @@ impl PatchOperator {
             .llt(Side::Lower)
             .map_err(|e| format!("B-spline normal equations not positive definite: {e:?}"))?;
         let op = llt.solve(a.transpose());
-        let gram = ata;
         // Pixel-major copy: apply() adds each pixel's 25 weights at once, which vectorises.
         let operator = (0..pixels)
             .flat_map(|c| (0..CONTROLS).map(move |r| (r, c)))
             .map(|(r, c)| op[(r, c)])
             .collect();
-        Ok(PatchOperator { patch_size, operator, axis, gram })
+        Ok(PatchOperator { patch_size, operator, axis })
     }
 
     /// The patch side `P`.
@@ -205,36 +201,12 @@ impl PatchOperator {
         let p = self.patch_size;
         assert_eq!(patch.len(), p * p, "patch must have patch_size^2 pixels");
         assert_eq!(use_pixel.len(), p * p, "use_pixel must have patch_size^2 entries");
-        let used: Vec<usize> = (0..p * p).filter(|&k| use_pixel[k]).collect();
-        if (used.len() as f64) < min_valid_fraction * (p * p) as f64 || used.len() < CONTROLS {
+        let used = use_pixel.iter().filter(|&&u| u).count();
+        if (used as f64) < min_valid_fraction * (p * p) as f64 || used < CONTROLS {
             return None;
         }
-        // A 0-weight row contributes nothing: the normal matrix is the complete patch's minus
-        // the unused rows when they are the minority, else the sum of the used rows.
-        let unused: Vec<usize> = (0..p * p).filter(|&k| !use_pixel[k]).collect();
-        let (mut acc, sign, rows) = if unused.len() < used.len() {
-            (std::array::from_fn(|r| std::array::from_fn(|c| self.gram[(r, c)])), -1.0, &unused)
-        } else {
-            ([[0.0f64; CONTROLS]; CONTROLS], 1.0, &used)
-        };
-        // Plain arrays, upper triangle only: this loop is the hot spot of incomplete patches.
-        for &k in rows {
-            let a = self.design_row(k);
-            for r in 0..CONTROLS {
-                let s = sign * a[r];
-                for c in r..CONTROLS {
-                    acc[r][c] += s * a[c];
-                }
-            }
-        }
-        let normal = Mat::<f64>::from_fn(CONTROLS, CONTROLS, |r, c| acc[r.min(c)][r.max(c)]);
-        let mut b = [0.0f64; CONTROLS];
-        for &k in &used {
-            let (a, z) = (self.design_row(k), patch[k] as f64);
-            for r in 0..CONTROLS {
-                b[r] += a[r] * z;
-            }
-        }
+        let (acc, b) = self.weighted_normal_equations(patch, use_pixel);
+        let normal = Mat::<f64>::from_fn(CONTROLS, CONTROLS, |r, c| acc[r][c]);
         let rhs = Mat::<f64>::from_fn(CONTROLS, 1, |r, _| b[r]);
         let llt = normal.llt(Side::Lower).ok()?;
         let max_diag = (0..CONTROLS).map(|k| normal[(k, k)]).fold(0.0, f64::max);
@@ -253,10 +225,46 @@ impl PatchOperator {
 }
 
 impl PatchOperator {
-    /// Row `k = j * P + i` of the design matrix.
-    fn design_row(&self, k: usize) -> [f64; CONTROLS] {
-        let (u, v) = (&self.axis[k % self.patch_size], &self.axis[k / self.patch_size]);
-        std::array::from_fn(|c| u[c % BASIS] * v[c / BASIS])
+    /// `A^T W A` and `A^T W z` with 0/1 weights. The design rows are tensor products
+    /// `u_i (x) v_j`, so each patch row j first sums its used pixels' 5x5 `u u^T` and 5-vector
+    /// `u z`, then adds their Kronecker products with `v_j v_j^T` and `v_j`: about 40 000
+    /// multiply-adds a patch instead of 25 x 25 per pixel.
+    fn weighted_normal_equations(
+        &self,
+        patch: &[f32],
+        use_pixel: &[bool],
+    ) -> ([[f64; CONTROLS]; CONTROLS], [f64; CONTROLS]) {
+        let p = self.patch_size;
+        let mut normal = [[0.0f64; CONTROLS]; CONTROLS];
+        let mut rhs = [0.0f64; CONTROLS];
+        for j in 0..p {
+            let (mut uu, mut uz) = ([[0.0f64; BASIS]; BASIS], [0.0f64; BASIS]);
+            for i in (0..p).filter(|&i| use_pixel[j * p + i]) {
+                let (u, z) = (&self.axis[i], patch[j * p + i] as f64);
+                for a in 0..BASIS {
+                    uz[a] += u[a] * z;
+                    for c in 0..BASIS {
+                        uu[a][c] += u[a] * u[c];
+                    }
+                }
+            }
+            let v = &self.axis[j];
+            // Control index = 5 * (v basis) + (u basis).
+            for bv in 0..BASIS {
+                for a in 0..BASIS {
+                    rhs[BASIS * bv + a] += uz[a] * v[bv];
+                }
+                for dv in 0..BASIS {
+                    let vv = v[bv] * v[dv];
+                    for a in 0..BASIS {
+                        for c in 0..BASIS {
+                            normal[BASIS * bv + a][BASIS * dv + c] += uu[a][c] * vv;
+                        }
+                    }
+                }
+            }
+        }
+        (normal, rhs)
     }
 }
 

@@ -181,11 +181,15 @@ pub fn fit_table_plane(
 pub fn height_above_plane(depth: &Grid<f32>, plane: &Plane, cam: &Intrinsics) -> Grid<f32> {
     let w = depth.width();
     let mut out = Grid::new(w, depth.height(), f32::NAN);
+    let n = plane.normal;
+    // height = z * (n . ray) - offset with ray = ((x - cx) / fx, (y - cy) / fy, 1): the x part
+    // of n . ray is the same on every row.
+    let along_x: Vec<f64> = (0..w).map(|x| n[0] * (x as f64 - cam.cx) / cam.fx).collect();
     out.data_mut().par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
-        for (x, h) in row.iter_mut().enumerate() {
-            let z = depth[(x, y)];
+        let along_y = n[1] * (y as f64 - cam.cy) / cam.fy + n[2];
+        for ((h, &z), ax) in row.iter_mut().zip(depth.row(y)).zip(&along_x) {
             if z.is_finite() {
-                *h = plane.height_of(cam.backproject(x as f64, y as f64, z as f64)) as f32;
+                *h = (z as f64 * (ax + along_y) - plane.offset) as f32;
             }
         }
     });
@@ -199,20 +203,33 @@ fn candidate_points(
     cam: &Intrinsics,
     max: usize,
 ) -> Vec<[f64; 3]> {
-    let usable = |i: usize| candidates.data()[i] && depth.data()[i].is_finite();
-    let count = (0..depth.len()).into_par_iter().filter(|&i| usable(i)).count();
+    let usable = |x: usize, y: usize| candidates[(x, y)] && depth[(x, y)].is_finite();
+    let (w, h) = (depth.width(), depth.height());
+    let per_row: Vec<usize> =
+        (0..h).into_par_iter().map(|y| (0..w).filter(|&x| usable(x, y)).count()).collect();
+    let count: usize = per_row.iter().sum();
     let stride = count.div_ceil(max.max(1)).max(1);
-    let w = depth.width();
-    let mut points = Vec::with_capacity(count / stride + 1);
-    let mut seen = 0usize;
-    for i in (0..depth.len()).filter(|&i| usable(i)) {
-        if seen % stride == 0 {
-            let (x, y) = ((i % w) as f64, (i / w) as f64);
-            points.push(cam.backproject(x, y, depth.data()[i] as f64));
-        }
-        seen += 1;
-    }
-    points
+    // Raster index of each row's first candidate, so rows pick their k-th points in parallel.
+    let first: Vec<usize> = per_row
+        .iter()
+        .scan(0, |acc, &c| {
+            let start = *acc;
+            *acc += c;
+            Some(start)
+        })
+        .collect();
+    let rows: Vec<Vec<[f64; 3]>> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            (0..w)
+                .filter(|&x| usable(x, y))
+                .enumerate()
+                .filter(|(k, _)| (first[y] + k) % stride == 0)
+                .map(|(_, x)| cam.backproject(x as f64, y as f64, depth[(x, y)] as f64))
+                .collect()
+        })
+        .collect();
+    rows.concat()
 }
 
 /// The plane minimising the sum of squared perpendicular distances: through the centroid,
