@@ -1,9 +1,11 @@
 //! Per-stage CPU timings of the per-frame pipeline at 640x480 (Xtion) and 1632x2464 (robot
 //! head, 4 MP), on a synthetic frame made here: a tilted table at ~1 m and an elliptic
 //! garment crumpled by 40 random elongated folds. `cargo bench --bench features`.
+//! Each `stage/*` runs on the whole frame; `dense_stages` (height map to LBP) and
+//! `whole_frame` are the pipeline as `features` runs it, on the garment's fit window.
 
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::extract_features;
+use clothsort::pipeline::{dense_features, extract_features};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::BSplineSurface;
@@ -122,6 +124,9 @@ fn stages(c: &mut Criterion) {
         });
         group.bench_function(BenchmarkId::new("bsp", &size), |b| {
             b.iter(|| bsp_descriptors(&hm.height, &hm.garment, &ridge_map, &p.bsp))
+        });
+        group.bench_with_input(BenchmarkId::new("dense_stages", &size), &depth, |b, d| {
+            b.iter(|| dense_features(black_box(d), None, &p).unwrap())
         });
         group.bench_with_input(BenchmarkId::new("whole_frame", &size), &depth, |b, d| {
             b.iter(|| extract_features(black_box(d), None, &p, false).unwrap())

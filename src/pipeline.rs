@@ -75,6 +75,24 @@ impl Timer {
     }
 }
 
+/// The dense stages' results (issue 2's half of the pipeline), in the fit window.
+pub struct DenseFeatures {
+    pub heights: HeightMap,
+    pub pixel_mm: f64,
+    /// `(x0, y0, w, h)` of the fit window in the frame.
+    pub window: (usize, usize, usize, usize),
+    height: Grid<f32>,
+    has_data: Mask,
+    garment: Mask,
+    surface: SurfaceMaps,
+    k2: Grid<f32>,
+    shape_index: Grid<f32>,
+    classes: Grid<u8>,
+    pub si: Vec<f32>,
+    pub lbp: Vec<f32>,
+    timer: Timer,
+}
+
 /// Runs every per-frame stage. `depth` in mm (NaN = invalid); `labels` (0 background,
 /// 1 table, 2 garment) of the same size, when there is a mask.
 pub fn extract_features(
@@ -83,6 +101,16 @@ pub fn extract_features(
     p: &CheckedParams,
     keep_maps: bool,
 ) -> Result<FrameFeatures> {
+    let dense = dense_features(depth, labels, p)?;
+    Ok(topology_features(dense, p, keep_maps))
+}
+
+/// Height map, surface, curvature, shape index, majority filter and LBP.
+pub fn dense_features(
+    depth: &Grid<f32>,
+    labels: Option<&Grid<u8>>,
+    p: &CheckedParams,
+) -> Result<DenseFeatures> {
     let (w, h) = (depth.width(), depth.height());
     if w < MIN_SIDE || h < MIN_SIDE {
         return Err(Error::input(format!(
@@ -124,19 +152,42 @@ pub fn extract_features(
     let (k1, k2) = curvature_maps(&surface, &garment);
     t.lap("curvature");
 
-    let (si, raw_classes) = shape_index_maps(&k1, &k2, &garment, p.shape_index.planar_tolerance);
+    let (shape_index, raw_classes) =
+        shape_index_maps(&k1, &k2, &garment, p.shape_index.planar_tolerance);
     drop(k1);
     t.lap("shape_index");
 
     let classes = filtered_classes(&raw_classes, &p.shape_index);
     drop(raw_classes);
-    let si_block = si_histogram(&classes, &garment).to_vec();
+    let si = si_histogram(&classes, &garment).to_vec();
+    debug_assert_eq!(si.len(), SI_CLASSES);
     t.lap("majority_filter");
 
-    let lbp_block = lbp_features(&height, &garment, &p.lbp);
+    let lbp = lbp_features(&height, &garment, &p.lbp);
     t.lap("lbp");
+    Ok(DenseFeatures {
+        heights: hm,
+        pixel_mm,
+        window: (x0, y0, cw, ch),
+        height,
+        has_data,
+        garment,
+        surface,
+        k2,
+        shape_index,
+        classes,
+        si,
+        lbp,
+        timer: t,
+    })
+}
 
-    let candidates = ridge_candidates(&classes, &garment, &p.ridges);
+/// Ridges, contours, TSD and BSP on top of the dense stages.
+pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -> FrameFeatures {
+    let DenseFeatures { height, has_data, garment, surface, k2, mut timer, .. } = d;
+    let t = &mut timer;
+    let (x0, y0, cw, ch) = d.window;
+    let candidates = ridge_candidates(&d.classes, &garment, &p.ridges);
     let mut k2_levels = vec![k2];
     k2_levels.extend(coarse_level_k2(
         &height,
@@ -144,7 +195,7 @@ pub fn extract_features(
         &candidates,
         &p.surface,
         &p.ridges,
-        pixel_mm,
+        d.pixel_mm,
     ));
     t.lap("ridge_levels");
     let ridge_map = ridges(&k2_levels, &candidates, &p.ridges);
@@ -163,6 +214,7 @@ pub fn extract_features(
     let bsp = bsp_descriptors(&height, &usable, &ridge_map, &p.bsp);
     t.lap("bsp");
 
+    let (w, h) = (d.heights.height.width(), d.heights.height.height());
     let (ridge_pixels, contour_pixels) = (ridge_map.count(), contour_map.count());
     let maps = keep_maps.then(|| {
         let full = |g: &Grid<f32>| g.uncrop(x0, y0, w, h, f32::NAN);
@@ -177,26 +229,25 @@ pub fn extract_features(
                 zxy: full(&s.zxy),
                 zyy: full(&s.zyy),
             },
-            shape_index: full(&si),
-            classes: classes.uncrop(x0, y0, w, h, 0),
+            shape_index: full(&d.shape_index),
+            classes: d.classes.uncrop(x0, y0, w, h, 0),
             ridges: mask(&ridge_map),
             contours: mask(&contour_map),
         }
     });
-    debug_assert_eq!(si_block.len(), SI_CLASSES);
-    Ok(FrameFeatures {
+    FrameFeatures {
         width: w,
         height: h,
-        pixel_mm,
-        heights: hm,
-        blocks: Blocks { si: si_block, lbp: lbp_block, tsd: tsd.histogram },
+        pixel_mm: d.pixel_mm,
+        heights: d.heights,
+        blocks: Blocks { si: d.si, lbp: d.lbp, tsd: tsd.histogram },
         bsp: bsp.descriptors,
         ridge_pixels,
         contour_pixels,
         tsd_pairs: tsd.kept,
-        timings_ms: t.log,
+        timings_ms: timer.log,
         maps,
-    })
+    }
 }
 
 /// Pixels kept around the garment's bounding box for the surface fits: three control spacings
