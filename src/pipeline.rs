@@ -75,7 +75,7 @@ impl Timer {
     }
 }
 
-/// The dense stages' results (issue 2's half of the pipeline), in the fit window.
+/// The dense half of the pipeline (height map to LBP), its maps in the fit window.
 pub struct DenseFeatures {
     pub heights: HeightMap,
     pub pixel_mm: f64,
