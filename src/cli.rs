@@ -1,6 +1,8 @@
 //! The `clothsort` command line.
 
 use crate::error::{Error, Result};
+use crate::extract::{extract, ExtractOptions, Shard};
+use crate::io::Manifest;
 use crate::io::{read_depth, read_mask, DepthReadOptions, DEFAULT_MAX_PIXELS};
 use crate::params::{CheckedParams, FeatureParams};
 use crate::pipeline::{extract_features, FrameFeatures};
@@ -22,8 +24,32 @@ pub enum Command {
     Features(FeaturesArgs),
     /// Runs `features` on the bundled real depth maps and prints a summary.
     Demo(DemoArgs),
+    /// Per-frame features of a whole dataset (resumable, shardable) into a folder.
+    Extract(ExtractArgs),
     /// Prints every stage parameter with its default value.
     Params(ParamsArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ExtractArgs {
+    /// Dataset manifest: CSV with columns depth,mask,item,category,sensor,depth_scale_mm.
+    #[arg(long)]
+    pub manifest: PathBuf,
+    /// Output folder: frames/<key>.json, frames/<key>.bsp.npy and index.csv.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Do only frames k with k % N == I (e.g. a job array's index): I/N.
+    #[arg(long, default_value = "0/1")]
+    pub shard: Shard,
+    /// TOML or JSON file overriding stage parameters.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Refuse frames with more pixels than this.
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -74,6 +100,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Features(a) => features(&a),
         Command::Demo(a) => demo(&a),
+        Command::Extract(a) => extract_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())
@@ -168,4 +195,31 @@ fn dominant_classes(si: &[f32]) -> String {
         })
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+fn extract_command(a: &ExtractArgs) -> Result<()> {
+    let params = load_params(a.params.as_deref())?;
+    let manifest = Manifest::read(&a.manifest)?;
+    let dir = a.manifest.parent().unwrap_or(Path::new("."));
+    let jobs =
+        a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        return Err(Error::parameter("--jobs must be at least 1"));
+    }
+    let opts =
+        ExtractOptions { out: a.out.clone(), jobs, shard: a.shard, max_pixels: a.max_pixels };
+    let s = extract(&manifest, dir, &params, &opts)?;
+    let rate = if s.seconds > 0.0 { s.computed as f64 / s.seconds } else { 0.0 };
+    println!("shard {}/{}: {} frames", a.shard.index, a.shard.count, s.in_shard);
+    println!("  already done  {:>7}", s.already_done);
+    println!("  computed      {:>7}  ({:.2} frames/s, {:.1} s)", s.computed, rate, s.seconds);
+    println!("  failed        {:>7}", s.failed.len());
+    for (depth, why) in &s.failed {
+        println!("    {}: {why}", depth.display());
+    }
+    println!("outputs: {}/frames/, index: {}/index.csv", a.out.display(), a.out.display());
+    match s.failed.len() {
+        0 => Ok(()),
+        n => Err(Error::input(format!("{n} frame(s) failed; see the list above"))),
+    }
 }

@@ -4,6 +4,7 @@
 //! runs the pipeline, writes results and drives it all from the `clothsort` command line.
 pub mod cli;
 pub mod error;
+pub mod extract;
 pub mod io;
 pub mod params;
 pub mod pipeline;

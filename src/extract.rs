@@ -1,0 +1,188 @@
+//! `clothsort extract`: per-frame features of a whole dataset, resumable and shardable.
+//!
+//! Each frame gives `frames/<key>.json` (its global blocks and where it came from) and
+//! `frames/<key>.bsp.npy` (its raw BSP descriptors, so that codebooks can be learned per fold
+//! without recomputing surfaces). Both are written atomically, the JSON last: a frame whose
+//! JSON exists is done, and a rerun skips it. `index.csv` lists every finished frame in the
+//! output folder, rebuilt at the end of each run, so shards running on several machines into
+//! one shared folder leave a complete index behind the last one.
+
+use crate::error::{Error, Result};
+use crate::io::{
+    read_depth, read_mask, write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest,
+    ManifestFrame,
+};
+use crate::params::CheckedParams;
+use crate::pipeline::extract_features;
+use crate::report::features_json;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Which part of the manifest this run does: frame `k` belongs to shard `k % count`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `I/N` with `0 <= I < N`.
+    fn from_str(s: &str) -> std::result::Result<Shard, String> {
+        let (i, n) = s.split_once('/').ok_or_else(|| format!("shard `{s}` is not I/N"))?;
+        let (index, count) = (i.trim().parse::<usize>(), n.trim().parse::<usize>());
+        match (index, count) {
+            (Ok(index), Ok(count)) if count > 0 && index < count => Ok(Shard { index, count }),
+            _ => Err(format!("shard `{s}` must be I/N with 0 <= I < N")),
+        }
+    }
+}
+
+pub struct ExtractOptions {
+    pub out: PathBuf,
+    pub jobs: usize,
+    pub shard: Shard,
+    pub max_pixels: u64,
+}
+
+#[derive(Debug, Default)]
+pub struct ExtractSummary {
+    pub in_shard: usize,
+    pub already_done: usize,
+    pub computed: usize,
+    /// (depth file, one-line error) of frames that could not be processed.
+    pub failed: Vec<(PathBuf, String)>,
+    pub seconds: f64,
+}
+
+/// The file-name key of a frame: its depth path relative to the manifest's folder, with
+/// separators replaced, so it is the same on every machine and in every shard.
+pub fn frame_key(manifest_dir: &Path, depth: &Path) -> String {
+    let rel = depth.strip_prefix(manifest_dir).unwrap_or(depth);
+    let text = rel.to_string_lossy();
+    text.chars()
+        .map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' })
+        .collect()
+}
+
+/// Runs the pipeline on every frame of the shard that is not done yet.
+pub fn extract(
+    manifest: &Manifest,
+    manifest_dir: &Path,
+    params: &CheckedParams,
+    opts: &ExtractOptions,
+) -> Result<ExtractSummary> {
+    let frames_dir = opts.out.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(|e| Error::io(&frames_dir, e))?;
+    let mine: Vec<&ManifestFrame> = manifest
+        .frames
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| k % opts.shard.count == opts.shard.index)
+        .map(|(_, f)| f)
+        .collect();
+    let key = |f: &ManifestFrame| frame_key(manifest_dir, &f.depth);
+    let todo: Vec<&ManifestFrame> = mine
+        .iter()
+        .copied()
+        .filter(|f| !frames_dir.join(format!("{}.json", key(f))).is_file())
+        .collect();
+    let bar = ProgressBar::new(todo.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {per_sec}, eta {eta}")
+            .expect("progress template is valid"),
+    );
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs)
+        .build()
+        .map_err(|e| Error::parameter(format!("--jobs {}: {e}", opts.jobs)))?;
+    let start = Instant::now();
+    let results: Vec<std::result::Result<(), (PathBuf, String)>> = pool.install(|| {
+        todo.par_iter()
+            .map(|f| {
+                let r = extract_frame(f, &frames_dir, &key(f), params, opts.max_pixels);
+                bar.inc(1);
+                r.map_err(|e| (f.depth.clone(), e.to_string()))
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    let failed: Vec<(PathBuf, String)> = results.into_iter().filter_map(|r| r.err()).collect();
+    write_index(manifest, manifest_dir, &opts.out)?;
+    Ok(ExtractSummary {
+        in_shard: mine.len(),
+        already_done: mine.len() - todo.len(),
+        computed: todo.len() - failed.len(),
+        failed,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// One frame: BSP descriptors first, the JSON (the "done" marker) last.
+fn extract_frame(
+    f: &ManifestFrame,
+    dir: &Path,
+    key: &str,
+    params: &CheckedParams,
+    max_pixels: u64,
+) -> Result<()> {
+    let opts = DepthReadOptions { depth_scale_mm: f.depth_scale_mm, max_pixels };
+    let depth = read_depth(&f.depth, &opts)?;
+    let labels = match &f.mask {
+        Some(m) => Some(read_mask(m, depth.width(), depth.height(), max_pixels)?),
+        None => None,
+    };
+    let features = extract_features(&depth, labels.as_ref(), params, false)
+        .map_err(|e| e.in_file(&f.depth))?;
+    let flat: Vec<f32> = features.bsp.iter().flatten().copied().collect();
+    write_npy_matrix_f32(&dir.join(format!("{key}.bsp.npy")), features.bsp.len(), 25, &flat)?;
+    let mut json = features_json(&features, "cpu");
+    // Timings differ from run to run; the frame files must not.
+    json.as_object_mut().expect("features JSON is an object").remove("timings_ms");
+    json["frame"] = serde_json::json!({
+        "depth": f.depth, "mask": f.mask, "item": f.item, "category": f.category,
+        "sensor": f.sensor, "depth_scale_mm": f.depth_scale_mm,
+    });
+    let text = serde_json::to_string(&json).expect("JSON values serialise");
+    write_atomic(&dir.join(format!("{key}.json")), |w| w.write_all(text.as_bytes()))
+}
+
+/// `index.csv`: key, depth, item, category, sensor of every finished frame, manifest order.
+fn write_index(manifest: &Manifest, manifest_dir: &Path, out: &Path) -> Result<()> {
+    let mut text = String::from("key,depth,item,category,sensor\n");
+    for f in &manifest.frames {
+        let key = frame_key(manifest_dir, &f.depth);
+        if out.join("frames").join(format!("{key}.json")).is_file() {
+            let depth =
+                f.depth.strip_prefix(manifest_dir).unwrap_or(&f.depth).display().to_string();
+            let fields = [key, depth, f.item.clone(), f.category.clone(), f.sensor.clone()];
+            text.push_str(&fields.map(|s| csv_field(&s)).join(","));
+            text.push('\n');
+        }
+    }
+    write_atomic(&out.join("index.csv"), |w| w.write_all(text.as_bytes()))
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_keys_are_stable() {
+        assert_eq!("2/5".parse::<Shard>(), Ok(Shard { index: 2, count: 5 }));
+        assert!("5/5".parse::<Shard>().is_err() && "1".parse::<Shard>().is_err());
+        assert!("0/0".parse::<Shard>().is_err());
+        let key = frame_key(Path::new("/data"), Path::new("/data/07/clothes 1.png"));
+        assert_eq!(key, "07_clothes_1.png");
+    }
+}
