@@ -3,9 +3,9 @@
 use crate::error::{Error, Result};
 use crate::extract::{extract, ExtractOptions, Shard};
 use crate::io::Manifest;
-use crate::io::{read_depth, read_mask, DepthReadOptions, DEFAULT_MAX_PIXELS};
+use crate::io::{DepthReadOptions, DEFAULT_MAX_PIXELS};
 use crate::params::{CheckedParams, FeatureParams};
-use crate::pipeline::{extract_features, FrameFeatures};
+use crate::pipeline::{features_of_files, FrameFeatures};
 use crate::report::{features_json, write_maps};
 use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
@@ -124,12 +124,7 @@ pub fn features_of_file(
     keep_maps: bool,
 ) -> Result<FrameFeatures> {
     let opts = DepthReadOptions { depth_scale_mm: input.depth_scale, max_pixels: input.max_pixels };
-    let z = read_depth(depth, &opts)?;
-    let labels = match mask {
-        Some(m) => Some(read_mask(m, z.width(), z.height(), input.max_pixels)?),
-        None => None,
-    };
-    extract_features(&z, labels.as_ref(), params, keep_maps).map_err(|e| e.in_file(depth))
+    features_of_files(depth, mask, &opts, params, keep_maps)
 }
 
 fn features(a: &FeaturesArgs) -> Result<()> {

@@ -8,12 +8,9 @@
 //! one shared folder leave a complete index behind the last one.
 
 use crate::error::{Error, Result};
-use crate::io::{
-    read_depth, read_mask, write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest,
-    ManifestFrame,
-};
+use crate::io::{write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest, ManifestFrame};
 use crate::params::CheckedParams;
-use crate::pipeline::extract_features;
+use crate::pipeline::features_of_files;
 use crate::report::features_json;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -128,14 +125,8 @@ fn extract_frame(
     params: &CheckedParams,
     max_pixels: u64,
 ) -> Result<()> {
-    let opts = DepthReadOptions { depth_scale_mm: f.depth_scale_mm, max_pixels };
-    let depth = read_depth(&f.depth, &opts)?;
-    let labels = match &f.mask {
-        Some(m) => Some(read_mask(m, depth.width(), depth.height(), max_pixels)?),
-        None => None,
-    };
-    let features = extract_features(&depth, labels.as_ref(), params, false)
-        .map_err(|e| e.in_file(&f.depth))?;
+    let read = DepthReadOptions { depth_scale_mm: f.depth_scale_mm, max_pixels };
+    let features = features_of_files(&f.depth, f.mask.as_deref(), &read, params, false)?;
     let flat: Vec<f32> = features.bsp.iter().flatten().copied().collect();
     write_npy_matrix_f32(&dir.join(format!("{key}.bsp.npy")), features.bsp.len(), 25, &flat)?;
     let mut json = features_json(&features, "cpu");
@@ -151,26 +142,20 @@ fn extract_frame(
 
 /// `index.csv`: key, depth, item, category, sensor of every finished frame, manifest order.
 fn write_index(manifest: &Manifest, manifest_dir: &Path, out: &Path) -> Result<()> {
-    let mut text = String::from("key,depth,item,category,sensor\n");
+    let path = out.join("index.csv");
+    let csv_err = |e: csv::Error| Error::decoding(&path, e.to_string());
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(["key", "depth", "item", "category", "sensor"]).map_err(csv_err)?;
     for f in &manifest.frames {
         let key = frame_key(manifest_dir, &f.depth);
         if out.join("frames").join(format!("{key}.json")).is_file() {
             let depth =
                 f.depth.strip_prefix(manifest_dir).unwrap_or(&f.depth).display().to_string();
-            let fields = [key, depth, f.item.clone(), f.category.clone(), f.sensor.clone()];
-            text.push_str(&fields.map(|s| csv_field(&s)).join(","));
-            text.push('\n');
+            w.write_record([&key, &depth, &f.item, &f.category, &f.sensor]).map_err(csv_err)?;
         }
     }
-    write_atomic(&out.join("index.csv"), |w| w.write_all(text.as_bytes()))
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
+    let bytes = w.into_inner().map_err(|e| Error::io(&path, e.into_error()))?;
+    write_atomic(&path, |out| out.write_all(&bytes))
 }
 
 #[cfg(test)]

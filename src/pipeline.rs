@@ -3,6 +3,7 @@
 //! timed. The GPU engine (a later issue) runs the same stages and must agree with these.
 
 use crate::error::{Error, Result};
+use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::params::CheckedParams;
 use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps};
@@ -73,6 +74,22 @@ impl Timer {
         self.log.push((stage, (now - self.last).as_secs_f64() * 1e3));
         self.last = now;
     }
+}
+
+/// Reads a depth file (and its mask) and runs every stage on it; errors name the file.
+pub fn features_of_files(
+    depth: &std::path::Path,
+    mask: Option<&std::path::Path>,
+    read: &DepthReadOptions,
+    params: &CheckedParams,
+    keep_maps: bool,
+) -> Result<FrameFeatures> {
+    let z = read_depth(depth, read)?;
+    let labels = match mask {
+        Some(m) => Some(read_mask(m, z.width(), z.height(), read.max_pixels)?),
+        None => None,
+    };
+    extract_features(&z, labels.as_ref(), params, keep_maps).map_err(|e| e.in_file(depth))
 }
 
 /// The dense half of the pipeline (height map to LBP), its maps in the fit window.
