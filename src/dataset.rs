@@ -9,6 +9,7 @@ use crate::io::{read_npy_matrix_f32, Manifest};
 use crate::params::CheckedParams;
 use crate::pipeline::FrameFeatures;
 use kernels_ref::bsp::CONTROLS as BSP_DIMS;
+use kernels_ref::finddd::FINDDD_DIMS;
 use serde_json::Value;
 use std::path::Path;
 
@@ -17,11 +18,15 @@ use std::path::Path;
 pub struct FrameRecord {
     pub item: String,
     pub category: String,
+    /// The manifest's `sensor` column (empty for a frame classified on its own).
+    pub sensor: String,
     pub si: Vec<f32>,
     pub lbp: Vec<f32>,
     pub tsd: Vec<f32>,
     /// BSP descriptors, [`BSP_DIMS`] values each, row-major.
     pub bsp: Vec<f32>,
+    /// FINDDD descriptors of the baseline, [`FINDDD_DIMS`] values each, row-major.
+    pub finddd: Vec<f32>,
 }
 
 impl FrameRecord {
@@ -30,10 +35,12 @@ impl FrameRecord {
         FrameRecord {
             item: item.to_string(),
             category: category.to_string(),
+            sensor: String::new(),
             si: f.blocks.si.clone(),
             lbp: f.blocks.lbp.clone(),
             tsd: f.blocks.tsd.clone(),
             bsp: f.bsp.iter().flatten().copied().collect(),
+            finddd: f.finddd.iter().flatten().copied().collect(),
         }
     }
 }
@@ -74,12 +81,13 @@ pub fn load_frames(
             // The manifest is the authority on labels: a relabelled frame needs no recompute.
             r.item.clone_from(&f.item);
             r.category.clone_from(&f.category);
+            r.sensor.clone_from(&f.sensor);
             Ok(r)
         })
         .collect()
 }
 
-/// Reads `frames/<key>.json` and `frames/<key>.bsp.npy`.
+/// Reads `frames/<key>.json`, `frames/<key>.bsp.npy` and `frames/<key>.finddd.npy`.
 pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
     let json_path = frames.join(format!("{key}.json"));
     let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
@@ -97,22 +105,27 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
             .ok_or_else(|| Error::decoding(&json_path, format!("block `{name}` is not numbers")))
     };
     let text_field = |name: &str| v["frame"][name].as_str().unwrap_or_default().to_string();
-    let npy = frames.join(format!("{key}.bsp.npy"));
-    let (_, cols, bsp) = read_npy_matrix_f32(&npy)?;
-    if cols != BSP_DIMS && !bsp.is_empty() {
-        return Err(Error::decoding(
-            &npy,
-            format!("{cols} columns, BSP descriptors have {BSP_DIMS}"),
-        ));
-    }
+    let bsp = read_descriptors(&frames.join(format!("{key}.bsp.npy")), BSP_DIMS, "BSP")?;
+    let finddd = read_descriptors(&frames.join(format!("{key}.finddd.npy")), FINDDD_DIMS, "FINDDD")?;
     Ok(FrameRecord {
         item: text_field("item"),
         category: text_field("category"),
         si: block("si", kernels_ref::shape_index::SI_CLASSES)?,
         lbp: block("lbp", 174)?,
         tsd: block("tsd", 100)?,
+        sensor: text_field("sensor"),
         bsp,
+        finddd,
     })
+}
+
+/// A frame's descriptor matrix of `dims` columns (any column count when it has no rows).
+fn read_descriptors(npy: &Path, dims: usize, what: &str) -> Result<Vec<f32>> {
+    let (_, cols, values) = read_npy_matrix_f32(npy)?;
+    if cols != dims && !values.is_empty() {
+        return Err(Error::decoding(npy, format!("{cols} columns, {what} descriptors have {dims}")));
+    }
+    Ok(values)
 }
 
 /// A labelled feature table: CSV, a header row, numeric feature columns, an optional `fold`

@@ -1,9 +1,12 @@
 //! `clothsort extract`: per-frame features of a whole dataset, resumable and shardable.
 //!
-//! Each frame gives `frames/<key>.json` (its global blocks and where it came from) and
+//! Each frame gives `frames/<key>.json` (its global blocks and where it came from),
 //! `frames/<key>.bsp.npy` (its raw BSP descriptors, so that codebooks can be learned per fold
-//! without recomputing surfaces). Both are written atomically, the JSON last: a frame whose
-//! JSON exists is done, and a rerun skips it. `index.csv` lists every finished frame in the
+//! without recomputing surfaces) and `frames/<key>.finddd.npy` (the FINDDD baseline's
+//! descriptors). All are written atomically, the JSON last: a frame whose JSON and
+//! descriptor files exist is done, and a rerun skips it (a folder from before FINDDD gets its
+//! frames recomputed). `params.json` records the stage parameters the folder was made with;
+//! a run with other parameters is refused rather than mixing two kinds of features. `index.csv` lists every finished frame in the
 //! output folder, rebuilt at the end of each run, so shards running on several machines into
 //! one shared folder leave a complete index behind the last one.
 
@@ -14,6 +17,7 @@ use crate::params::CheckedParams;
 use crate::pipeline::features_of_files;
 use crate::report::features_json;
 use indicatif::{ProgressBar, ProgressStyle};
+use kernels_ref::finddd::FINDDD_DIMS;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -83,12 +87,10 @@ pub fn extract(
         .filter(|(k, _)| k % opts.shard.count == opts.shard.index)
         .map(|(_, f)| f)
         .collect();
+    check_params_file(&opts.out, params)?;
     let key = |f: &ManifestFrame| frame_key(manifest_dir, &f.depth);
-    let todo: Vec<&ManifestFrame> = mine
-        .iter()
-        .copied()
-        .filter(|f| !frames_dir.join(format!("{}.json", key(f))).is_file())
-        .collect();
+    let todo: Vec<&ManifestFrame> =
+        mine.iter().copied().filter(|f| !is_done(&frames_dir, &key(f))).collect();
     let bar = ProgressBar::new(todo.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {per_sec}, eta {eta}")
@@ -134,6 +136,9 @@ fn extract_frame(
     let features = features_of_files(backend, &f.depth, f.mask.as_deref(), &read, params, false)?;
     let flat: Vec<f32> = features.bsp.iter().flatten().copied().collect();
     write_npy_matrix_f32(&dir.join(format!("{key}.bsp.npy")), features.bsp.len(), 25, &flat)?;
+    let flat: Vec<f32> = features.finddd.iter().flatten().copied().collect();
+    let (rows, finddd) = (features.finddd.len(), dir.join(format!("{key}.finddd.npy")));
+    write_npy_matrix_f32(&finddd, rows, FINDDD_DIMS, &flat)?;
     let mut json = features_json(&features, backend.adapter());
     // Timings differ from run to run; the frame files must not.
     json.as_object_mut().expect("features JSON is an object").remove("timings_ms");
@@ -148,6 +153,36 @@ fn extract_frame(
     write_atomic(&dir.join(format!("{key}.json")), |w| w.write_all(text.as_bytes()))
 }
 
+/// Whether frame `key` has every file a finished frame has.
+fn is_done(frames: &Path, key: &str) -> bool {
+    ["json", "bsp.npy", "finddd.npy"].iter().all(|ext| frames.join(format!("{key}.{ext}")).is_file())
+}
+
+/// Writes `out/params.json` for a new folder; refuses a folder made with other parameters.
+fn check_params_file(out: &Path, params: &CheckedParams) -> Result<()> {
+    let path = out.join("params.json");
+    let ours = params.to_text(true);
+    match std::fs::read_to_string(&path) {
+        Ok(theirs) => {
+            let same = serde_json::from_str::<crate::params::FeatureParams>(&theirs)
+                .is_ok_and(|p| p == **params);
+            if same {
+                Ok(())
+            } else {
+                Err(Error::parameter(format!(
+                    "{} was extracted with other stage parameters ({}): use another folder",
+                    out.display(),
+                    path.display()
+                )))
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            write_atomic(&path, |w| w.write_all(ours.as_bytes()))
+        }
+        Err(e) => Err(Error::io(&path, e)),
+    }
+}
+
 /// `index.csv`: key, depth, item, category, sensor of every finished frame, manifest order.
 fn write_index(manifest: &Manifest, manifest_dir: &Path, out: &Path) -> Result<()> {
     let path = out.join("index.csv");
@@ -156,7 +191,7 @@ fn write_index(manifest: &Manifest, manifest_dir: &Path, out: &Path) -> Result<(
     w.write_record(["key", "depth", "item", "category", "sensor"]).map_err(csv_err)?;
     for f in &manifest.frames {
         let key = frame_key(manifest_dir, &f.depth);
-        if out.join("frames").join(format!("{key}.json")).is_file() {
+        if is_done(&out.join("frames"), &key) {
             let depth =
                 f.depth.strip_prefix(manifest_dir).unwrap_or(&f.depth).display().to_string();
             w.write_record([&key, &depth, &f.item, &f.category, &f.sensor]).map_err(csv_err)?;

@@ -1,5 +1,6 @@
 //! Fusion of feature blocks into one vector, always in the authors' order: BSP (the LLC code),
-//! LBP, SI, TSD (L-S-T-B = 256 + 174 + 9 + 100 = 539 dimensions by default).
+//! LBP, SI, TSD (L-S-T-B = 256 + 174 + 9 + 100 = 539 dimensions by default), then the FINDDD
+//! baseline's bag of features when asked for.
 
 use crate::classifier::Samples;
 use crate::dataset::FrameRecord;
@@ -10,6 +11,7 @@ use crate::encoding::{
 use crate::error::{Error, Result};
 use crate::scaler::MinMaxScaler;
 use kernels_ref::bsp::CONTROLS as BSP_DIMS;
+use kernels_ref::finddd::FINDDD_DIMS;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -21,6 +23,8 @@ pub enum Block {
     Lbp,
     Si,
     Tsd,
+    /// Hard-assignment bag of features of the FINDDD descriptors (the baseline).
+    Finddd,
 }
 
 impl Block {
@@ -30,8 +34,50 @@ impl Block {
             Block::Lbp => 'L',
             Block::Si => 'S',
             Block::Tsd => 'T',
+            Block::Finddd => 'F',
         }
     }
+}
+
+/// The local descriptors a codebook block encodes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Descriptor {
+    Bsp,
+    Finddd,
+}
+
+impl Descriptor {
+    /// Values per descriptor.
+    pub fn dims(self) -> usize {
+        match self {
+            Descriptor::Bsp => BSP_DIMS,
+            Descriptor::Finddd => FINDDD_DIMS,
+        }
+    }
+
+    /// A frame's descriptors of this kind, row-major.
+    pub fn of(self, f: &FrameRecord) -> &[f32] {
+        match self {
+            Descriptor::Bsp => &f.bsp,
+            Descriptor::Finddd => &f.finddd,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Descriptor::Bsp => "BSP",
+            Descriptor::Finddd => "FINDDD",
+        }
+    }
+}
+
+/// The encoded local blocks of one frame, those its block set needs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LocalCodes<'a> {
+    /// The BSP code (LLC or BoF).
+    pub bsp: Option<&'a [f32]>,
+    /// The FINDDD bag of features.
+    pub finddd: Option<&'a [f32]>,
 }
 
 /// A non-empty set of blocks, kept in fusion order.
@@ -53,7 +99,7 @@ impl BlockSet {
 
     /// The paper's name: the global blocks first, e.g. `L-S-T-B`.
     pub fn name(&self) -> String {
-        let order = [Block::Lbp, Block::Si, Block::Tsd, Block::Bsp];
+        let order = [Block::Lbp, Block::Si, Block::Tsd, Block::Bsp, Block::Finddd];
         let letters: Vec<String> =
             order.iter().filter(|b| self.contains(**b)).map(|b| b.letter().to_string()).collect();
         letters.join("-")
@@ -62,7 +108,7 @@ impl BlockSet {
 
 impl std::str::FromStr for BlockSet {
     type Err = String;
-    /// Letters B, L, S, T separated by commas or dashes, in any order: `B,L,S,T`, `L-S-T`.
+    /// Letters B, L, S, T, F separated by commas or dashes, in any order: `B,L,S,T`, `L-S-T`.
     fn from_str(s: &str) -> std::result::Result<BlockSet, String> {
         let mut blocks = Vec::new();
         for part in s.split([',', '-']).map(str::trim).filter(|p| !p.is_empty()) {
@@ -71,7 +117,8 @@ impl std::str::FromStr for BlockSet {
                 "L" | "LBP" => Block::Lbp,
                 "S" | "SI" => Block::Si,
                 "T" | "TSD" => Block::Tsd,
-                _ => return Err(format!("unknown block `{part}` (expected B, L, S or T)")),
+                "F" | "FINDDD" => Block::Finddd,
+                _ => return Err(format!("unknown block `{part}` (expected B, L, S, T or F)")),
             };
             if blocks.contains(&b) {
                 return Err(format!("block `{part}` given twice"));
@@ -86,27 +133,28 @@ impl std::str::FromStr for BlockSet {
     }
 }
 
-/// The fused vector of one frame; `bsp_code` is its LLC code when the set has BSP.
+/// The fused vector of one frame, its local blocks taken from `codes`.
 ///
 /// ```
-/// use clothsort::fusion::{fuse, BlockSet};
+/// use clothsort::fusion::{fuse, BlockSet, LocalCodes};
 /// use clothsort::dataset::FrameRecord;
 /// let f = FrameRecord {
-///     item: "a".into(), category: "towel".into(),
-///     si: vec![0.5; 9], lbp: vec![0.1; 174], tsd: vec![0.0; 100], bsp: vec![],
+///     item: "a".into(), category: "towel".into(), sensor: "stereo".into(),
+///     si: vec![0.5; 9], lbp: vec![0.1; 174], tsd: vec![0.0; 100], bsp: vec![], finddd: vec![],
 /// };
-/// let v = fuse(&"S,L".parse::<BlockSet>().unwrap(), &f, None);
+/// let v = fuse(&"S,L".parse::<BlockSet>().unwrap(), &f, &LocalCodes::default());
 /// assert_eq!(v.len(), 174 + 9);
 /// assert_eq!((v[0], v[174]), (0.1f32 as f64, 0.5));
 /// ```
-pub fn fuse(set: &BlockSet, f: &FrameRecord, bsp_code: Option<&[f32]>) -> Vec<f64> {
+pub fn fuse(set: &BlockSet, f: &FrameRecord, codes: &LocalCodes) -> Vec<f64> {
     let mut v = Vec::new();
     for b in set.blocks() {
         let part: &[f32] = match b {
-            Block::Bsp => bsp_code.expect("a BSP block needs the frame's LLC code"),
+            Block::Bsp => codes.bsp.expect("a BSP block needs the frame's BSP code"),
             Block::Lbp => &f.lbp,
             Block::Si => &f.si,
             Block::Tsd => &f.tsd,
+            Block::Finddd => codes.finddd.expect("a FINDDD block needs the frame's FINDDD code"),
         };
         v.extend(part.iter().map(|&x| f64::from(x)));
     }
@@ -114,7 +162,7 @@ pub fn fuse(set: &BlockSet, f: &FrameRecord, bsp_code: Option<&[f32]>) -> Vec<f6
 }
 
 /// How a frame's BSP descriptors become its BSP block.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub enum BspEncoding {
     /// Weighted LLC, sum-pooled, L2 (the paper).
     #[default]
@@ -130,17 +178,66 @@ pub struct CodebookSettings {
     pub sample: usize,
     pub llc: LlcParams,
     pub encoding: BspEncoding,
+    /// Atoms of the FINDDD codebook (its block is always a hard-assignment BoF).
+    #[serde(default = "default_finddd_atoms")]
+    pub finddd_atoms: usize,
+}
+
+/// The paper's FINDDD codebook size (V-A: 512; the authors' code uses 256).
+pub const FINDDD_ATOMS: usize = 512;
+
+fn default_finddd_atoms() -> usize {
+    FINDDD_ATOMS
 }
 
 impl Default for CodebookSettings {
-    /// The paper: K = 256 atoms from 1e5 sampled descriptors, LLC k = 5, beta = 1e-4.
+    /// The paper: K = 256 atoms from 1e5 sampled descriptors, LLC k = 5, beta = 1e-4; 512
+    /// atoms for FINDDD.
     fn default() -> Self {
         CodebookSettings {
             atoms: 256,
             sample: PAPER_SAMPLE_SIZE,
             llc: LlcParams::new(),
             encoding: BspEncoding::Llc,
+            finddd_atoms: FINDDD_ATOMS,
         }
+    }
+}
+
+/// A codebook of `atoms` atoms learned by k-means on a seeded sample of at most `sample` of
+/// the `frames`' descriptors of kind `d`.
+pub fn fit_descriptor_codebook(
+    frames: &[&FrameRecord],
+    d: Descriptor,
+    atoms: usize,
+    sample: usize,
+    seed: u64,
+) -> Result<Codebook> {
+    let all: Vec<&[f32]> = frames.iter().map(|f| d.of(f)).collect();
+    let drawn = sample_descriptors(&all, d.dims(), sample, seed)?;
+    let available = drawn.len() / d.dims();
+    if available < atoms {
+        return Err(Error::input(format!(
+            "the training frames have {available} {} descriptors, fewer than the {atoms} \
+             codebook atoms",
+            d.name()
+        )));
+    }
+    let params = KMeansParams::new(atoms).seed(seed).check()?;
+    fit_codebook(&params, &drawn, d.dims())
+}
+
+/// One frame's code of its `d` descriptors: weighted LLC (sum-pooled, L2) or a BoF (L1).
+pub fn local_code(
+    codebook: &Codebook,
+    d: Descriptor,
+    encoding: BspEncoding,
+    llc: &CheckedLlcParams,
+    f: &FrameRecord,
+) -> Result<Vec<f32>> {
+    match encoding {
+        BspEncoding::Llc => llc_encode(llc, codebook, d.of(f)),
+        BspEncoding::Bof => bof_encode(codebook, d.of(f), BofNorm::L1),
     }
 }
 
@@ -149,7 +246,11 @@ impl Default for CodebookSettings {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FeatureEncoder {
     pub blocks: BlockSet,
+    /// The BSP codebook.
     pub codebook: Option<Codebook>,
+    /// The FINDDD codebook (models from before FINDDD have none).
+    #[serde(default)]
+    pub finddd_codebook: Option<Codebook>,
     pub llc: LlcParams,
     pub encoding: BspEncoding,
     pub scaler: MinMaxScaler,
@@ -165,29 +266,23 @@ impl FeatureEncoder {
         seed: u64,
     ) -> Result<(FeatureEncoder, Samples)> {
         let llc = settings.llc.clone().check()?;
-        let codebook = if blocks.contains(Block::Bsp) {
-            let all: Vec<&[f32]> = frames.iter().map(|f| f.bsp.as_slice()).collect();
-            let sample = sample_descriptors(&all, BSP_DIMS, settings.sample, seed)?;
-            let available = sample.len() / BSP_DIMS;
-            if available < settings.atoms {
-                return Err(Error::input(format!(
-                    "the training frames have {available} BSP descriptors, fewer than the \
-                     {} codebook atoms",
-                    settings.atoms
-                )));
-            }
-            let params = KMeansParams::new(settings.atoms).seed(seed).check()?;
-            Some(fit_codebook(&params, &sample, BSP_DIMS)?)
-        } else {
-            None
+        let learn = |block: Block, d: Descriptor, atoms: usize| {
+            let wanted = blocks.contains(block);
+            wanted.then(|| fit_descriptor_codebook(frames, d, atoms, settings.sample, seed)).transpose()
         };
-        let bsp = codebook.as_ref().map(|cb| (cb, &llc, settings.encoding));
-        let raw = fused(blocks, bsp, frames)?;
+        let codebook = learn(Block::Bsp, Descriptor::Bsp, settings.atoms)?;
+        let finddd_codebook = learn(Block::Finddd, Descriptor::Finddd, settings.finddd_atoms)?;
+        let local = LocalCodebooks {
+            bsp: codebook.as_ref().map(|cb| (cb, settings.encoding)),
+            finddd: finddd_codebook.as_ref(),
+        };
+        let raw = local.fused(blocks, frames, &llc)?;
         let scaler = MinMaxScaler::fit(&raw)?;
         let scaled = scaler.transform(&raw)?;
         let encoder = FeatureEncoder {
             blocks: blocks.clone(),
             codebook,
+            finddd_codebook,
             llc: settings.llc.clone(),
             encoding: settings.encoding,
             scaler,
@@ -195,41 +290,63 @@ impl FeatureEncoder {
         Ok((encoder, scaled))
     }
 
-    /// The scaled classifier input of `frame` whose BSP block (when the blocks have one) was
-    /// encoded elsewhere (the GPU engine's LLC or BoF).
+    /// The scaled classifier input of `frame` whose BSP code (when the blocks have one) was
+    /// encoded elsewhere (the GPU engine's LLC or BoF); a FINDDD block is encoded here.
     pub fn encode_with_code(
         &self,
         frame: &FrameRecord,
         bsp_code: Option<&[f32]>,
     ) -> Result<Samples> {
-        let row = fuse(&self.blocks, frame, bsp_code);
+        let llc = self.llc.clone().check()?;
+        let finddd = self.local().finddd_code(frame, &llc)?;
+        let codes = LocalCodes { bsp: bsp_code, finddd: finddd.as_deref() };
+        let row = fuse(&self.blocks, frame, &codes);
         self.scaler.transform(&Samples::from_rows(&[row]))
     }
 
     /// The scaled classifier inputs of `frames`.
     pub fn encode(&self, frames: &[&FrameRecord]) -> Result<Samples> {
         let llc = self.llc.clone().check()?;
-        let bsp = self.codebook.as_ref().map(|cb| (cb, &llc, self.encoding));
-        self.scaler.transform(&fused(&self.blocks, bsp, frames)?)
+        self.scaler.transform(&self.local().fused(&self.blocks, frames, &llc)?)
+    }
+
+    fn local(&self) -> LocalCodebooks<'_> {
+        LocalCodebooks {
+            bsp: self.codebook.as_ref().map(|cb| (cb, self.encoding)),
+            finddd: self.finddd_codebook.as_ref(),
+        }
     }
 }
 
-/// Fused, unscaled vectors of `frames`, in parallel.
-fn fused(
-    blocks: &BlockSet,
-    bsp: Option<(&Codebook, &CheckedLlcParams, BspEncoding)>,
-    frames: &[&FrameRecord],
-) -> Result<Samples> {
-    let rows: Vec<Vec<f64>> = frames
-        .par_iter()
-        .map(|f| {
-            let code = match bsp {
-                Some((cb, llc, BspEncoding::Llc)) => Some(llc_encode(llc, cb, &f.bsp)?),
-                Some((cb, _, BspEncoding::Bof)) => Some(bof_encode(cb, &f.bsp, BofNorm::L1)?),
-                None => None,
-            };
-            Ok(fuse(blocks, f, code.as_deref()))
-        })
-        .collect::<Result<_>>()?;
-    Ok(Samples::from_rows(&rows))
+/// The codebooks of a block set's local blocks.
+struct LocalCodebooks<'a> {
+    bsp: Option<(&'a Codebook, BspEncoding)>,
+    finddd: Option<&'a Codebook>,
+}
+
+impl LocalCodebooks<'_> {
+    fn finddd_code(&self, f: &FrameRecord, llc: &CheckedLlcParams) -> Result<Option<Vec<f32>>> {
+        let code = |cb| local_code(cb, Descriptor::Finddd, BspEncoding::Bof, llc, f);
+        self.finddd.map(code).transpose()
+    }
+
+    /// Fused, unscaled vectors of `frames`, in parallel.
+    fn fused(
+        &self,
+        blocks: &BlockSet,
+        frames: &[&FrameRecord],
+        llc: &CheckedLlcParams,
+    ) -> Result<Samples> {
+        let rows: Vec<Vec<f64>> = frames
+            .par_iter()
+            .map(|f| {
+                let bsp = self.bsp.map(|(cb, e)| local_code(cb, Descriptor::Bsp, e, llc, f));
+                let bsp = bsp.transpose()?;
+                let finddd = self.finddd_code(f, llc)?;
+                let codes = LocalCodes { bsp: bsp.as_deref(), finddd: finddd.as_deref() };
+                Ok(fuse(blocks, f, &codes))
+            })
+            .collect::<Result<_>>()?;
+        Ok(Samples::from_rows(&rows))
+    }
 }

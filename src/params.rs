@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use kernels_ref::bsp::BspParams;
 use kernels_ref::bspline_surface::SurfaceParams;
 use kernels_ref::contours::ContourParams;
+use kernels_ref::finddd::FindddParams;
 use kernels_ref::height_map::HeightMapParams;
 use kernels_ref::lbp::LbpParams;
 use kernels_ref::plane::Intrinsics;
@@ -33,6 +34,9 @@ pub struct FeatureParams {
     pub contours: ContourParams,
     pub tsd: TsdParams,
     pub bsp: BspParams,
+    /// The FINDDD baseline's regions (Ramisa et al. 2013), computed beside the paper's
+    /// features so that one extraction serves both.
+    pub finddd: FindddParams,
 }
 
 /// Parameters that passed [`FeatureParams::check`].
@@ -70,6 +74,7 @@ impl FeatureParams {
             self.contours.validate(),
             self.tsd.validate(),
             self.bsp.validate(),
+            self.finddd.validate(),
         ];
         checks
             .into_iter()

@@ -11,6 +11,7 @@ use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps};
 use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
 use kernels_ref::distance_transform::nearest_feature_for;
+use kernels_ref::finddd::{finddd_descriptors, FINDDD_DIMS};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMap};
 use kernels_ref::lbp::lbp_features;
@@ -41,6 +42,8 @@ pub struct FrameFeatures {
     pub blocks: Blocks,
     /// BSP descriptors, 25 values each.
     pub bsp: Vec<[f32; 25]>,
+    /// FINDDD descriptors of the baseline, [`FINDDD_DIMS`] values each.
+    pub finddd: Vec<[f32; FINDDD_DIMS]>,
     pub ridge_pixels: usize,
     pub contour_pixels: usize,
     pub tsd_pairs: usize,
@@ -112,6 +115,7 @@ pub struct DenseFeatures {
     classes: Grid<u8>,
     pub si: Vec<f32>,
     pub lbp: Vec<f32>,
+    pub finddd: Vec<[f32; FINDDD_DIMS]>,
     timer: Timer,
 }
 
@@ -194,6 +198,9 @@ pub fn dense_features(
 
     let lbp = lbp_features(&height, &garment, &p.lbp);
     t.lap("lbp");
+
+    let finddd = finddd_descriptors(&surface.zx, &surface.zy, &garment, &p.finddd);
+    t.lap("finddd");
     Ok(DenseFeatures {
         heights: hm,
         pixel_mm,
@@ -207,6 +214,7 @@ pub fn dense_features(
         classes,
         si,
         lbp,
+        finddd,
         timer: t,
     })
 }
@@ -262,6 +270,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
         heights: d.heights,
         blocks: Blocks { si: d.si, lbp: d.lbp, tsd: tsd.histogram },
         bsp: bsp.descriptors,
+        finddd: d.finddd,
         ridge_pixels,
         contour_pixels,
         tsd_pairs: tsd.kept,

@@ -39,6 +39,7 @@ pub fn features_json(f: &FrameFeatures, adapter: Option<&str>) -> Value {
             "tsd": f.blocks.tsd,
         },
         "bsp": { "count": f.bsp.len(), "dims": 25 },
+        "finddd": { "count": f.finddd.len(), "dims": kernels_ref::finddd::FINDDD_DIMS },
         "ridge_pixels": f.ridge_pixels,
         "contour_pixels": f.contour_pixels,
         "tsd_pairs": f.tsd_pairs,
@@ -76,5 +77,8 @@ pub fn write_maps(f: &FrameFeatures, dir: &Path) -> Result<()> {
     write_png_rgb8(&dir.join("overlay.png"), w, h, &overlay)?;
     let flat: Vec<f32> = f.bsp.iter().flatten().copied().collect();
     write_npy_matrix_f32(&dir.join("bsp.npy"), f.bsp.len(), 25, &flat)?;
+    let flat: Vec<f32> = f.finddd.iter().flatten().copied().collect();
+    let dims = kernels_ref::finddd::FINDDD_DIMS;
+    write_npy_matrix_f32(&dir.join("finddd.npy"), f.finddd.len(), dims, &flat)?;
     Ok(())
 }

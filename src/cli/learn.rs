@@ -22,7 +22,8 @@ use std::time::Instant;
 /// What the learning commands share: blocks, classifier, codebook, where features live.
 #[derive(Args, Debug, Clone)]
 pub struct LearnArgs {
-    /// Blocks to fuse, any of B (BSP+LLC), L (LBP), S (shape index), T (TSD).
+    /// Blocks to fuse, any of B (BSP+LLC), L (LBP), S (shape index), T (TSD) and F (the
+    /// FINDDD baseline's bag of features).
     #[arg(long, default_value = "B,L,S,T")]
     pub blocks: BlockSet,
     /// svm-rbf, svm-linear, rf, gp-rbf or gp-linear.
@@ -43,7 +44,10 @@ pub struct LearnArgs {
     /// Codebook atoms (K).
     #[arg(long, default_value_t = 256)]
     pub codebook_size: usize,
-    /// BSP descriptors sampled from the training frames to learn the codebook.
+    /// Atoms of the FINDDD codebook (block F).
+    #[arg(long, default_value_t = crate::fusion::FINDDD_ATOMS)]
+    pub finddd_codebook_size: usize,
+    /// Descriptors sampled from the training frames to learn each codebook.
     #[arg(long, default_value_t = 100_000)]
     pub codebook_sample: usize,
     /// LLC atom weighting: paper, authors-code or none.
@@ -109,11 +113,14 @@ impl LearnArgs {
         };
         let llc = LlcParams::new().weighting(weighting);
         llc.clone().check()?;
-        if self.codebook_size < 2 || self.codebook_sample < self.codebook_size {
-            return Err(Error::parameter(format!(
-                "--codebook-size {} needs at least 2 atoms and --codebook-sample >= it",
-                self.codebook_size
-            )));
+        for (flag, atoms) in
+            [("--codebook-size", self.codebook_size), ("--finddd-codebook-size", self.finddd_codebook_size)]
+        {
+            if atoms < 2 || self.codebook_sample < atoms {
+                return Err(Error::parameter(format!(
+                    "{flag} {atoms} needs at least 2 atoms and --codebook-sample >= it"
+                )));
+            }
         }
         let encoding = if self.encoding == "bof" { BspEncoding::Bof } else { BspEncoding::Llc };
         Ok(CodebookSettings {
@@ -121,6 +128,7 @@ impl LearnArgs {
             sample: self.codebook_sample,
             llc,
             encoding,
+            finddd_atoms: self.finddd_codebook_size,
         })
     }
 

@@ -12,7 +12,9 @@ use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
 use std::path::{Path, PathBuf};
 
+mod experiments;
 mod learn;
+pub use experiments::ExperimentsArgs;
 pub use learn::{classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
 
 #[derive(Parser, Debug)]
@@ -38,6 +40,8 @@ pub enum Command {
     Train(TrainArgs),
     /// Categories of depth maps, one JSON line each, with a trained model.
     Classify(ClassifyArgs),
+    /// The paper's comparisons (Tables I-III, codebook-size curve) on a dataset, into a report.
+    Experiments(ExperimentsArgs),
     /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv).
     Synth(SynthArgs),
 }
@@ -149,6 +153,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => learn::eval_command(&a),
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
+        Command::Experiments(a) => experiments::experiments_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())

@@ -4,14 +4,16 @@
 
 pub mod folds;
 pub mod report;
+pub mod rows;
 
 use crate::classifier::choice::ClassifierSettings;
 use crate::classifier::{Classifier, Samples};
 use crate::dataset::{FeatureTable, FrameRecord};
 use crate::error::{Error, Result};
-use crate::fusion::{BlockSet, CodebookSettings, FeatureEncoder};
+use crate::fusion::{BlockSet, CodebookSettings};
 use crate::scaler::MinMaxScaler;
-use folds::{item_folds, row_folds, split};
+use folds::{row_folds, split};
+pub use rows::{evaluate_rows, RepeatOutcome, RowSettings, SharedFolds};
 use indicatif::{ProgressBar, ProgressStyle};
 pub use report::EvalReport;
 
@@ -75,24 +77,20 @@ fn progress(splits: usize, show: bool) -> ProgressBar {
 pub fn evaluate_frames(frames: &[FrameRecord], s: &EvalSettings, show: bool) -> Result<EvalReport> {
     s.classifier.check()?;
     check_repeats(s)?;
-    let (labels, y) = label_indices(frames.iter().map(|f| f.category.as_str()));
-    let items: Vec<String> = frames.iter().map(|f| f.item.clone()).collect();
-    let mut report = EvalReport::new(labels.clone(), &s.blocks.name(), s.classifier.kind.name());
+    let folds = SharedFolds::new(frames, s.folds, s.repeats, s.seed)?;
+    let row = RowSettings {
+        blocks: s.blocks.clone(),
+        classifier: s.classifier.clone(),
+        codebook: s.codebook.clone(),
+    };
+    let (labels, _) = label_indices(frames.iter().map(|f| f.category.as_str()));
+    let mut report = EvalReport::new(labels, &s.blocks.name(), s.classifier.kind.name());
     let bar = progress(s.folds * s.repeats, show);
-    for r in 0..s.repeats {
-        let fold_of = item_folds(&items, &y, s.folds, split_seed(s.seed, r, None))?;
-        for k in 0..s.folds {
-            let (train, test) = split(&fold_of, k, Some(&items));
-            let seed = split_seed(s.seed, r, Some(k));
-            let pick = |rows: &[usize]| rows.iter().map(|&i| &frames[i]).collect::<Vec<_>>();
-            let (encoder, x_train) =
-                FeatureEncoder::fit(&pick(&train), &s.blocks, &s.codebook, seed)?;
-            let x_test = encoder.encode(&pick(&test))?;
-            report.dims = x_train.cols();
-            run_split(&mut report, s, seed, (&x_train, &train), (&x_test, &test), &y, r)?;
-            bar.inc(1);
-        }
-    }
+    let todo = [(0..s.repeats).collect()];
+    evaluate_rows(frames, &[row], &folds, &todo, &bar, |_, r, outcome| {
+        report.add_repeat(r, &outcome);
+        Ok(())
+    })?;
     bar.finish_and_clear();
     Ok(report)
 }
@@ -128,7 +126,10 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
             let x_train = scaler.transform(&t.x.select(&train))?;
             let x_test = scaler.transform(&t.x.select(&test))?;
             let seed = split_seed(s.seed, r, Some(k));
-            run_split(&mut report, s, seed, (&x_train, &train), (&x_test, &test), &y, r)?;
+            let n_classes = report.labels.len();
+            let predicted = run_split(&s.classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
+            let truth: Vec<usize> = test.iter().map(|&i| y[i]).collect();
+            report.add_split(r, &truth, &predicted);
             bar.inc(1);
         }
     }
@@ -143,24 +144,19 @@ fn check_repeats(s: &EvalSettings) -> Result<()> {
     Ok(())
 }
 
-/// Trains on one split and records its test predictions.
+/// Trains `classifier` on one split's training rows and predicts its test rows.
 fn run_split(
-    report: &mut EvalReport,
-    s: &EvalSettings,
+    classifier: &ClassifierSettings,
     seed: u64,
     (x_train, train): (&Samples, &[usize]),
-    (x_test, test): (&Samples, &[usize]),
+    x_test: &Samples,
     y: &[usize],
-    repeat: usize,
-) -> Result<()> {
+    n_classes: usize,
+) -> Result<Vec<usize>> {
     let y_train: Vec<usize> = train.iter().map(|&i| y[i]).collect();
-    let n_classes = report.labels.len();
     // Every class must be present in training, or the classifier cannot learn it.
-    let mut settings = s.classifier.clone();
+    let mut settings = classifier.clone();
     settings.seed = seed;
     let model = settings.fit(x_train, &y_train, n_classes)?;
-    let predicted: Vec<usize> = (0..x_test.rows()).map(|i| model.predict(x_test.row(i))).collect();
-    let truth: Vec<usize> = test.iter().map(|&i| y[i]).collect();
-    report.add_split(repeat, &truth, &predicted);
-    Ok(())
+    Ok((0..x_test.rows()).map(|i| model.predict(x_test.row(i))).collect())
 }

@@ -3,6 +3,7 @@
 
 use crate::error::Result;
 use crate::io::write_png_rgb8;
+use crate::plot::{draw_text, text_width, GLYPH_HEIGHT};
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -46,6 +47,14 @@ impl EvalReport {
         self.repeats[repeat].0 += correct;
         self.repeats[repeat].1 += truth.len() as u64;
         self.split_accuracies.push(correct as f64 / truth.len().max(1) as f64);
+    }
+
+    /// Adds every fold of one repeat of [`super::evaluate_rows`].
+    pub fn add_repeat(&mut self, repeat: usize, outcome: &super::RepeatOutcome) {
+        self.dims = outcome.dims;
+        for (truth, predicted) in &outcome.splits {
+            self.add_split(repeat, truth, predicted);
+        }
     }
 
     /// Accuracy of each repeat (all its folds' test rows pooled).
@@ -120,28 +129,55 @@ impl EvalReport {
     }
 
     /// A heat map of the row-normalised confusion matrix: white (0) to dark blue (1), the
-    /// percentage written in each cell, rows = true class in label order.
+    /// percentage written in each cell, rows = true class in label order, with the class
+    /// names on both axes and the accuracy in the title.
     pub fn write_plot(&self, path: &Path) -> Result<()> {
-        let n = self.labels.len();
-        let cell = 48;
-        let size = n * cell;
-        let mut rgb = vec![255u8; size * size * 3];
+        let (n, cell, scale) = (self.labels.len(), 48, 2);
+        let name_width = self.labels.iter().map(|l| text_width(l, scale)).max().unwrap_or(0);
+        let line = GLYPH_HEIGHT * scale + 6;
+        let (left, top) = (name_width + 16, 6 + 3 * line + 4);
+        let (mean, std) = self.accuracy();
+        let title = format!(
+            "{} + {}: {:.1} +- {:.1} %",
+            self.blocks,
+            self.classifier,
+            100.0 * mean,
+            100.0 * std
+        );
+        let width = (left + n * cell + 8).max(text_width(&title, scale) + 16);
+        let height = top + n * cell + GLYPH_HEIGHT * scale + 16;
+        let mut rgb = vec![255u8; width * height * 3];
+        let black = [0, 0, 0];
+        draw_text(&mut rgb, width, 8, 6, &title, scale, black);
+        draw_text(&mut rgb, width, left, 6 + line + 4, "predicted", scale, black);
+        for (i, label) in self.labels.iter().enumerate() {
+            let y = top + i * cell + (cell - GLYPH_HEIGHT * scale) / 2;
+            draw_text(&mut rgb, width, left - 8 - text_width(label, scale), y, label, scale, black);
+            // Column names: their first three letters, the full names are on the rows.
+            let short: String = label.chars().take(3).collect();
+            let x = left + i * cell + cell.saturating_sub(text_width(&short, scale)) / 2;
+            draw_text(&mut rgb, width, x, 6 + 2 * line + 4, &short, scale, black);
+        }
+        draw_text(&mut rgb, width, 8, top + n * cell + 8, "rows: true class", scale, black);
         for (i, row) in self.confusion.iter().enumerate() {
             let total = row.iter().sum::<u64>().max(1) as f64;
             for (j, &v) in row.iter().enumerate() {
                 let share = v as f64 / total;
                 let colour = heat(share);
-                for y in i * cell..(i + 1) * cell - 1 {
-                    for x in j * cell..(j + 1) * cell - 1 {
-                        rgb[(y * size + x) * 3..][..3].copy_from_slice(&colour);
-                    }
+                let (x0, y0) = (left + j * cell, top + i * cell);
+                for y in y0..y0 + cell - 1 {
+                    rgb[(y * width + x0) * 3..(y * width + x0 + cell - 1) * 3]
+                        .chunks_exact_mut(3)
+                        .for_each(|px| px.copy_from_slice(&colour));
                 }
-                let ink = if share > 0.5 { [255, 255, 255] } else { [0, 0, 0] };
+                let ink = if share > 0.5 { [255, 255, 255] } else { black };
                 let text = format!("{}", (100.0 * share).round() as u32);
-                draw_digits(&mut rgb, size, j * cell + 6, i * cell + 16, &text, ink);
+                let x = x0 + (cell - 1).saturating_sub(text_width(&text, scale)) / 2;
+                let y = y0 + (cell - 1).saturating_sub((GLYPH_HEIGHT - 1) * scale) / 2;
+                draw_text(&mut rgb, width, x, y, &text, scale, ink);
             }
         }
-        write_png_rgb8(path, size, size, &rgb)
+        write_png_rgb8(path, width, height, &rgb)
     }
 }
 
@@ -158,37 +194,3 @@ fn heat(share: f64) -> [u8; 3] {
     [lerp(255.0, 8.0), lerp(255.0, 48.0), lerp(255.0, 140.0)]
 }
 
-/// 3x5 pixel digits, drawn 3x enlarged.
-fn draw_digits(rgb: &mut [u8], width: usize, x0: usize, y0: usize, text: &str, ink: [u8; 3]) {
-    const FONT: [[u8; 5]; 10] = [
-        [7, 5, 5, 5, 7],
-        [2, 6, 2, 2, 7],
-        [7, 1, 7, 4, 7],
-        [7, 1, 7, 1, 7],
-        [5, 5, 7, 1, 1],
-        [7, 4, 7, 1, 7],
-        [7, 4, 7, 5, 7],
-        [7, 1, 1, 1, 1],
-        [7, 5, 7, 5, 7],
-        [7, 5, 7, 1, 7],
-    ];
-    let scale = 3;
-    for (k, ch) in text.chars().filter_map(|c| c.to_digit(10)).enumerate() {
-        for (row, bits) in FONT[ch as usize].iter().enumerate() {
-            for col in 0..3 {
-                if bits & (4 >> col) == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let x = x0 + k * 4 * scale + col * scale + dx;
-                        let y = y0 + row * scale + dy;
-                        if x < width && y * width + x < rgb.len() / 3 {
-                            rgb[(y * width + x) * 3..][..3].copy_from_slice(&ink);
-                        }
-                    }
-                }
-            }
-        }
-    }
-}

@@ -5,7 +5,7 @@
 //! why this, not f32 summed-area tables); regions with too little garment are skipped on the
 //! device and dropped by the host.
 
-use super::buffers::{DeviceBuffer, Recording};
+use super::buffers::{DeviceBuffer, ReadBack, Recording};
 use super::engine::{wgsl_shader, GpuEngine, Shader};
 use super::host::{check_buffer, to_words};
 use crate::error::{Error, Result};
@@ -54,6 +54,36 @@ pub(crate) struct FindddBuffers {
     pub chunks: Vec<FindddChunk>,
 }
 
+/// The read-back slots of a [`FindddBuffers`]: (descriptors, garment counts) per chunk.
+pub(crate) struct FindddReads(Vec<(usize, usize)>);
+
+impl FindddBuffers {
+    /// Asks `rec` to read every chunk back once it has run.
+    pub(crate) fn read(&self, rec: &mut Recording<'_>) -> Result<FindddReads> {
+        let slots = self.chunks.iter().map(|c| Ok((rec.read(&c.descriptors)?, rec.read(&c.garment_counts)?)));
+        Ok(FindddReads(slots.collect::<Result<_>>()?))
+    }
+}
+
+impl FindddReads {
+    /// The kept regions' descriptors, in the CPU's order: the regions with enough garment.
+    pub(crate) fn descriptors(&self, back: &ReadBack, p: &FindddParams) -> Vec<[f32; FINDDD_DIMS]> {
+        let need = p.min_garment_pixels();
+        let mut descriptors = Vec::new();
+        for &(d, c) in &self.0 {
+            let (values, counts) = (back.f32(d), back.u32(c));
+            for (k, &count) in counts.iter().enumerate() {
+                if count as usize >= need {
+                    let mut desc = [0.0f32; FINDDD_DIMS];
+                    desc.copy_from_slice(&values[k * FINDDD_DIMS..][..FINDDD_DIMS]);
+                    descriptors.push(desc);
+                }
+            }
+        }
+        descriptors
+    }
+}
+
 impl GpuEngine {
     /// FINDDD descriptors of the kept regions, in the order of
     /// `kernels_ref::finddd::finddd_regions`, from the fitted surface's slopes and the garment
@@ -90,25 +120,8 @@ impl GpuEngine {
             (self.upload(zx.data())?, self.upload(zy.data())?, self.upload(&mask)?);
         let mut rec = self.record("finddd");
         let out = self.record_finddd(&mut rec, &zx_dev, &zy_dev, &mask_dev, w, h, p)?;
-        let reads = out
-            .chunks
-            .iter()
-            .map(|c| Ok((rec.read(&c.descriptors)?, rec.read(&c.garment_counts)?)))
-            .collect::<Result<Vec<_>>>()?;
-        let back = rec.finish()?;
-        let need = p.min_garment_pixels();
-        let mut descriptors = Vec::new();
-        for (d, c) in reads {
-            let (values, counts) = (back.f32(d), back.u32(c));
-            for (k, &count) in counts.iter().enumerate() {
-                if count as usize >= need {
-                    let mut desc = [0.0f32; FINDDD_DIMS];
-                    desc.copy_from_slice(&values[k * FINDDD_DIMS..][..FINDDD_DIMS]);
-                    descriptors.push(desc);
-                }
-            }
-        }
-        Ok(descriptors)
+        let reads = out.read(&mut rec)?;
+        Ok(reads.descriptors(&rec.finish()?, p))
     }
 
     /// Records the stage on maps already on the device (`zx`, `zy`: f32, `garment`: u32 per

@@ -85,6 +85,8 @@ pub fn extract_features(
     let candidates = engine.record_ridge_candidates(&mut rec, &classes, &garment, n, &p.ridges)?;
     let contour_pixels =
         engine.record_contour_pixels(&mut rec, &s.zxx, &s.zyy, &garment, cw, ch, &p.contours)?;
+    let finddd = engine.record_finddd(&mut rec, &s.zx, &s.zy, &garment, cw, ch, &p.finddd)?;
+    let finddd_reads = finddd.read(&mut rec)?;
     let reads = [rec.read(&si_counts)?, rec.read(&lbp_counts)?, rec.read(&s.z)?];
     let map_reads = match keep_maps {
         true => Some(MapReads::record(&mut rec, s, &shape.shape_index, &classes)?),
@@ -93,6 +95,7 @@ pub fn extract_features(
     let back = rec.finish()?;
     let si = si_histogram_from_counts(&back.u32(reads[0])).to_vec();
     let lbp = lbp_features_from_counts(&back.u32(reads[1]), &p.lbp);
+    let finddd = finddd_reads.descriptors(&back, &p.finddd);
     let z = Grid::from_vec(cw, ch, back.f32(reads[2]));
     let maps = map_reads.map(|m| m.take(&back, cw, ch));
     t.lap("shape_index_to_lbp");
@@ -150,6 +153,7 @@ pub fn extract_features(
         heights: hm,
         blocks: Blocks { si, lbp, tsd: tsd.histogram },
         bsp: bsp.descriptors,
+        finddd,
         ridge_pixels: ridge_map.count(),
         contour_pixels: contour_map.count(),
         tsd_pairs: tsd.kept,

@@ -1,0 +1,93 @@
+//! `clothsort experiments`: the paper's tables on a dataset, cached and resumable.
+
+use super::{jobs, load_params};
+use crate::backend::{Backend, BackendChoice};
+use crate::classifier::choice::ClassifierSettings;
+use crate::error::Result;
+use crate::experiments::plan::PlanAtoms;
+use crate::experiments::{run_experiments, ExperimentSettings};
+use crate::fusion::CodebookSettings;
+use crate::io::DEFAULT_MAX_PIXELS;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct ExperimentsArgs {
+    /// Dataset manifest; its `sensor` column gives Table III's columns.
+    #[arg(long)]
+    pub manifest: PathBuf,
+    /// Output folder: report.md, report.json, PNGs, features/ and rows/ (the caches).
+    #[arg(long, default_value = "experiments")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 5)]
+    pub folds: usize,
+    #[arg(long, default_value_t = 10)]
+    pub repeats: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Descriptors sampled from each split's training frames to learn each codebook.
+    #[arg(long, default_value_t = 100_000)]
+    pub codebook_sample: usize,
+    /// BSP codebook atoms of every row but the curve's.
+    #[arg(long, default_value_t = 256)]
+    pub codebook_size: usize,
+    /// FINDDD codebook atoms of every row but the curve's.
+    #[arg(long, default_value_t = crate::fusion::FINDDD_ATOMS)]
+    pub finddd_codebook_size: usize,
+    /// Codebook sizes of the curve, comma-separated.
+    #[arg(long, default_value = "32,64,128,256,512", value_delimiter = ',')]
+    pub curve_atoms: Vec<usize>,
+    /// SVM cost.
+    #[arg(long, default_value_t = 10.0)]
+    pub c: f64,
+    /// Random forest trees.
+    #[arg(long, default_value_t = 2000)]
+    pub trees: usize,
+    /// Worker threads for feature extraction (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// TOML or JSON file overriding stage parameters.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+}
+
+pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
+    let params = load_params(a.params.as_deref())?;
+    let classifier = ClassifierSettings { c: a.c, trees: a.trees, ..ClassifierSettings::default() };
+    classifier.check()?;
+    let codebook = CodebookSettings { sample: a.codebook_sample, ..CodebookSettings::default() };
+    let settings = ExperimentSettings {
+        out: a.out.clone(),
+        folds: a.folds,
+        repeats: a.repeats,
+        seed: a.seed,
+        classifier,
+        codebook,
+        jobs: jobs(a.jobs)?,
+        max_pixels: a.max_pixels,
+        show_progress: true,
+        atoms: PlanAtoms {
+            bsp: a.codebook_size,
+            finddd: a.finddd_codebook_size,
+            curve: a.curve_atoms.clone(),
+        },
+    };
+    let backend = Backend::open(a.backend)?;
+    let s = run_experiments(&a.manifest, &params, &backend, &settings)?;
+    let computed: usize = s.results.iter().map(|r| r.computed_repeats).sum();
+    eprintln!(
+        "clothsort experiments: {} evaluations on {} frames, {computed} repeats computed \
+         ({:.0} s features, {:.0} s evaluations): {}",
+        s.results.len(),
+        s.frames,
+        s.features_seconds,
+        s.evaluation_seconds,
+        s.report.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,237 @@
+//! Several evaluations on the same frames and the same folds at once. Every split's codebooks
+//! and codes are learned once and shared by the rows that use them (Table I's six rows need
+//! one BSP codebook per split, not six), and every row sees the same item-level folds.
+
+use super::folds::{item_folds, split};
+use super::{label_indices, run_split, split_seed};
+use crate::classifier::choice::ClassifierSettings;
+use crate::dataset::FrameRecord;
+use crate::encoding::{Codebook, LlcParams};
+use crate::error::{Error, Result};
+use crate::fusion::{
+    fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding, CodebookSettings,
+    Descriptor, LocalCodes,
+};
+use crate::scaler::MinMaxScaler;
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// One evaluation: which blocks, how their codebooks are learned, which classifier.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RowSettings {
+    pub blocks: BlockSet,
+    pub classifier: ClassifierSettings,
+    pub codebook: CodebookSettings,
+}
+
+/// The fold of every item in each repeat, shared by all rows (and all sensors: the folds are
+/// dealt over the items of every frame given, so a sensor's subset keeps them).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SharedFolds {
+    pub folds: usize,
+    /// The seed of the folds and of every split's codebooks and classifier.
+    pub seed: u64,
+    per_repeat: Vec<BTreeMap<String, usize>>,
+}
+
+impl SharedFolds {
+    /// Stratified item folds of `frames` for repeats `0..repeats`, seeded as `eval` seeds them.
+    pub fn new(frames: &[FrameRecord], folds: usize, repeats: usize, seed: u64) -> Result<Self> {
+        if repeats == 0 {
+            return Err(Error::parameter("--repeats must be at least 1"));
+        }
+        // One row per item, so that an item's frame count does not matter.
+        let mut items: BTreeMap<&str, &str> = BTreeMap::new();
+        for f in frames {
+            if let Some(other) = items.insert(&f.item, &f.category) {
+                if other != f.category {
+                    return Err(Error::input(format!(
+                        "item `{}` appears in two categories ({other}, {})",
+                        f.item, f.category
+                    )));
+                }
+            }
+        }
+        let names: Vec<String> = items.keys().map(|s| s.to_string()).collect();
+        let (_, y) = label_indices(items.values().copied());
+        let per_repeat = (0..repeats)
+            .map(|r| {
+                let fold_of = item_folds(&names, &y, folds, split_seed(seed, r, None))?;
+                Ok(names.iter().cloned().zip(fold_of).collect())
+            })
+            .collect::<Result<_>>()?;
+        Ok(SharedFolds { folds, seed, per_repeat })
+    }
+
+    pub fn repeats(&self) -> usize {
+        self.per_repeat.len()
+    }
+
+    /// The fold of every frame in repeat `r`.
+    pub fn of_frames(&self, frames: &[FrameRecord], r: usize) -> Vec<usize> {
+        frames.iter().map(|f| self.per_repeat[r][&f.item]).collect()
+    }
+
+    /// A checksum of repeat `r`'s (item, fold) pairs: rows with equal fingerprints were
+    /// evaluated on the same folds.
+    pub fn fingerprint(&self, r: usize) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        for (item, fold) in &self.per_repeat[r] {
+            h.update(item.as_bytes());
+            h.update(&[0]);
+            h.update(&(*fold as u64).to_le_bytes());
+        }
+        h.finalize()
+    }
+}
+
+/// One repeat of one row: the test labels and predictions of each fold, label indices into
+/// the frames' sorted categories.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RepeatOutcome {
+    pub labels: Vec<String>,
+    pub folds_fingerprint: u32,
+    /// Classifier input dimensions.
+    pub dims: usize,
+    /// (truth, predicted) of every fold, in fold order.
+    pub splits: Vec<(Vec<usize>, Vec<usize>)>,
+}
+
+/// A codebook: descriptors, atoms, sample size. Rows with equal keys share it.
+type CodebookKey = (Descriptor, usize, usize);
+/// A code: its codebook, the encoding and the LLC settings.
+type CodeKey = (CodebookKey, BspEncoding, String);
+
+fn code_keys(row: &RowSettings) -> Vec<(Block, CodeKey)> {
+    let c = &row.codebook;
+    let llc = |p: &LlcParams| format!("{p:?}");
+    let mut keys = Vec::new();
+    if row.blocks.contains(Block::Bsp) {
+        keys.push((Block::Bsp, ((Descriptor::Bsp, c.atoms, c.sample), c.encoding, llc(&c.llc))));
+    }
+    if row.blocks.contains(Block::Finddd) {
+        let book = (Descriptor::Finddd, c.finddd_atoms, c.sample);
+        keys.push((Block::Finddd, (book, BspEncoding::Bof, String::new())));
+    }
+    keys
+}
+
+/// Evaluates every `rows[i]` on the repeats `todo[i]` lists, calling `done(i, r, outcome)` as
+/// each repeat finishes (so that a caller can keep it), with codebooks and codes learned once
+/// per split for all rows. `bar` advances by one per (row, fold).
+pub fn evaluate_rows(
+    frames: &[FrameRecord],
+    rows: &[RowSettings],
+    folds: &SharedFolds,
+    todo: &[BTreeSet<usize>],
+    bar: &ProgressBar,
+    mut done: impl FnMut(usize, usize, RepeatOutcome) -> Result<()>,
+) -> Result<()> {
+    assert_eq!(rows.len(), todo.len(), "one repeat list per row");
+    for row in rows {
+        row.classifier.check()?;
+        row.codebook.llc.clone().check()?;
+    }
+    let (labels, y) = label_indices(frames.iter().map(|f| f.category.as_str()));
+    let items: Vec<String> = frames.iter().map(|f| f.item.clone()).collect();
+    let repeats: BTreeSet<usize> = todo.iter().flatten().copied().collect();
+    for r in repeats {
+        let active: Vec<usize> = (0..rows.len()).filter(|&i| todo[i].contains(&r)).collect();
+        let fold_of = folds.of_frames(frames, r);
+        let mut outcomes: Vec<RepeatOutcome> = active
+            .iter()
+            .map(|_| RepeatOutcome {
+                labels: labels.clone(),
+                folds_fingerprint: folds.fingerprint(r),
+                dims: 0,
+                splits: Vec::new(),
+            })
+            .collect();
+        for k in 0..folds.folds {
+            let (train, test) = split(&fold_of, k, Some(&items));
+            if train.is_empty() || test.is_empty() {
+                return Err(Error::input(format!("fold {k} leaves no training or no test frame")));
+            }
+            let seed = split_seed(folds.seed, r, Some(k));
+            let codes = split_codes(frames, &train, active.iter().map(|&i| &rows[i]), seed)?;
+            let results: Vec<Result<(usize, Vec<usize>, Vec<usize>)>> = active
+                .par_iter()
+                .map(|&i| {
+                    let row = &rows[i];
+                    let keys = code_keys(row);
+                    let code = |f: usize, block: Block| {
+                        keys.iter().find(|(b, _)| *b == block).map(|(_, key)| &codes[key][f][..])
+                    };
+                    let fused = |rows_of: &[usize]| {
+                        let v: Vec<Vec<f64>> = rows_of
+                            .iter()
+                            .map(|&f| {
+                                let local = LocalCodes {
+                                    bsp: code(f, Block::Bsp),
+                                    finddd: code(f, Block::Finddd),
+                                };
+                                fuse(&row.blocks, &frames[f], &local)
+                            })
+                            .collect();
+                        crate::classifier::Samples::from_rows(&v)
+                    };
+                    let (raw_train, raw_test) = (fused(&train), fused(&test));
+                    let scaler = MinMaxScaler::fit(&raw_train)?;
+                    let (x_train, x_test) =
+                        (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
+                    let predicted =
+                        run_split(&row.classifier, seed, (&x_train, &train), &x_test, &y, labels.len())?;
+                    let truth = test.iter().map(|&f| y[f]).collect();
+                    Ok((x_train.cols(), truth, predicted))
+                })
+                .collect();
+            for (outcome, result) in outcomes.iter_mut().zip(results) {
+                let (dims, truth, predicted) = result?;
+                outcome.dims = dims;
+                outcome.splits.push((truth, predicted));
+            }
+            bar.inc(active.len() as u64);
+        }
+        for (&i, outcome) in active.iter().zip(outcomes) {
+            done(i, r, outcome)?;
+        }
+    }
+    Ok(())
+}
+
+/// Every code the rows need for one split, for every frame: codebooks learned on the
+/// training frames with the split's seed.
+fn split_codes<'a>(
+    frames: &[FrameRecord],
+    train: &[usize],
+    rows: impl Iterator<Item = &'a RowSettings>,
+    seed: u64,
+) -> Result<BTreeMap<CodeKey, Vec<Vec<f32>>>> {
+    let mut wanted: BTreeMap<CodeKey, LlcParams> = BTreeMap::new();
+    for row in rows {
+        for (_, key) in code_keys(row) {
+            wanted.insert(key, row.codebook.llc.clone());
+        }
+    }
+    let training: Vec<&FrameRecord> = train.iter().map(|&i| &frames[i]).collect();
+    let mut books: BTreeMap<CodebookKey, Codebook> = BTreeMap::new();
+    let mut codes = BTreeMap::new();
+    for (key, llc) in wanted {
+        let (book_key, encoding, _) = &key;
+        let (d, atoms, sample) = *book_key;
+        if !books.contains_key(book_key) {
+            let book = fit_descriptor_codebook(&training, d, atoms, sample, seed)?;
+            books.insert(*book_key, book);
+        }
+        let book = &books[book_key];
+        let llc = llc.check()?;
+        let per_frame: Vec<Vec<f32>> = frames
+            .par_iter()
+            .map(|f| local_code(book, d, *encoding, &llc, f))
+            .collect::<Result<_>>()?;
+        codes.insert(key, per_frame);
+    }
+    Ok(codes)
+}
