@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::scaler::MinMaxScaler;
 use folds::{row_folds, split};
-pub use rows::{evaluate_rows, RepeatOutcome, RowSettings, SharedFolds};
+pub use rows::{evaluate_rows, EvalTimings, RepeatOutcome, RowSettings, SharedFolds};
 use indicatif::{ProgressBar, ProgressStyle};
 pub use report::EvalReport;
 

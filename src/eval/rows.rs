@@ -17,6 +17,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
+use std::time::Instant;
 
 /// One evaluation: which blocks, how their codebooks are learned, which classifier.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -99,6 +100,25 @@ pub struct RepeatOutcome {
     pub splits: Vec<(Vec<usize>, Vec<usize>)>,
 }
 
+/// Where [`evaluate_rows`] spent its time (seconds): learning codebooks, encoding frames, and
+/// fitting and applying each classifier kind (summed over rows that ran side by side).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct EvalTimings {
+    pub codebooks: f64,
+    pub codes: f64,
+    pub classifiers: BTreeMap<String, f64>,
+}
+
+impl EvalTimings {
+    pub fn add(&mut self, other: &EvalTimings) {
+        self.codebooks += other.codebooks;
+        self.codes += other.codes;
+        for (k, v) in &other.classifiers {
+            *self.classifiers.entry(k.clone()).or_default() += v;
+        }
+    }
+}
+
 /// A codebook: descriptors, atoms, sample size. Rows with equal keys share it.
 type CodebookKey = (Descriptor, usize, usize);
 /// A code: its codebook, the encoding and the LLC settings.
@@ -128,7 +148,8 @@ pub fn evaluate_rows(
     todo: &[BTreeSet<usize>],
     bar: &ProgressBar,
     mut done: impl FnMut(usize, usize, RepeatOutcome) -> Result<()>,
-) -> Result<()> {
+) -> Result<EvalTimings> {
+    let mut timings = EvalTimings::default();
     assert_eq!(rows.len(), todo.len(), "one repeat list per row");
     for row in rows {
         row.classifier.check()?;
@@ -155,10 +176,12 @@ pub fn evaluate_rows(
                 return Err(Error::input(format!("fold {k} leaves no training or no test frame")));
             }
             let seed = split_seed(folds.seed, r, Some(k));
-            let codes = split_codes(frames, &train, active.iter().map(|&i| &rows[i]), seed)?;
-            let results: Vec<Result<(usize, Vec<usize>, Vec<usize>)>> = active
+            let wanted = active.iter().map(|&i| &rows[i]);
+            let codes = split_codes(frames, &train, wanted, seed, &mut timings)?;
+            let results: Vec<Result<(usize, Vec<usize>, Vec<usize>, f64)>> = active
                 .par_iter()
                 .map(|&i| {
+                    let start = Instant::now();
                     let row = &rows[i];
                     let keys = code_keys(row);
                     let code = |f: usize, block: Block| {
@@ -184,11 +207,13 @@ pub fn evaluate_rows(
                     let predicted =
                         run_split(&row.classifier, seed, (&x_train, &train), &x_test, &y, labels.len())?;
                     let truth = test.iter().map(|&f| y[f]).collect();
-                    Ok((x_train.cols(), truth, predicted))
+                    Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
                 })
                 .collect();
-            for (outcome, result) in outcomes.iter_mut().zip(results) {
-                let (dims, truth, predicted) = result?;
+            for ((outcome, result), &i) in outcomes.iter_mut().zip(results).zip(&active) {
+                let (dims, truth, predicted, seconds) = result?;
+                let kind = rows[i].classifier.kind.name().to_string();
+                *timings.classifiers.entry(kind).or_default() += seconds;
                 outcome.dims = dims;
                 outcome.splits.push((truth, predicted));
             }
@@ -198,7 +223,7 @@ pub fn evaluate_rows(
             done(i, r, outcome)?;
         }
     }
-    Ok(())
+    Ok(timings)
 }
 
 /// Every code the rows need for one split, for every frame: codebooks learned on the
@@ -208,6 +233,7 @@ fn split_codes<'a>(
     train: &[usize],
     rows: impl Iterator<Item = &'a RowSettings>,
     seed: u64,
+    timings: &mut EvalTimings,
 ) -> Result<BTreeMap<CodeKey, Vec<Vec<f32>>>> {
     let mut wanted: BTreeMap<CodeKey, LlcParams> = BTreeMap::new();
     for row in rows {
@@ -222,9 +248,12 @@ fn split_codes<'a>(
         let (book_key, encoding, _) = &key;
         let (d, atoms, sample) = *book_key;
         if !books.contains_key(book_key) {
+            let start = Instant::now();
             let book = fit_descriptor_codebook(&training, d, atoms, sample, seed)?;
             books.insert(*book_key, book);
+            timings.codebooks += start.elapsed().as_secs_f64();
         }
+        let start = Instant::now();
         let book = &books[book_key];
         let llc = llc.check()?;
         let per_frame: Vec<Vec<f32>> = frames
@@ -232,6 +261,7 @@ fn split_codes<'a>(
             .map(|f| local_code(book, d, *encoding, &llc, f))
             .collect::<Result<_>>()?;
         codes.insert(key, per_frame);
+        timings.codes += start.elapsed().as_secs_f64();
     }
     Ok(codes)
 }

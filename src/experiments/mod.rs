@@ -14,7 +14,7 @@ use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::dataset::{load_frames, FrameRecord};
 use crate::error::{Error, Result};
-use crate::eval::{evaluate_rows, EvalReport, RowSettings, SharedFolds};
+use crate::eval::{evaluate_rows, EvalReport, EvalTimings, RowSettings, SharedFolds};
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::io::Manifest;
 use crate::params::CheckedParams;
@@ -59,6 +59,8 @@ pub struct ExperimentSummary {
     pub frames: usize,
     pub features_seconds: f64,
     pub evaluation_seconds: f64,
+    /// Where the evaluations of this run spent their time.
+    pub timings: EvalTimings,
     pub report: PathBuf,
 }
 
@@ -106,12 +108,15 @@ pub fn run_experiments(
 
     let start = Instant::now();
     let mut results = Vec::new();
+    let mut timings = EvalTimings::default();
     let pending = pending_work(&plan, &frames, &folds, s)?;
     let total: usize = pending.iter().map(|p| p.work(s.folds)).sum();
     let bar = progress(total, s.show_progress);
     for sensor_work in pending {
         bar.set_message(sensor_work.sensor.clone());
-        results.extend(sensor_work.run(&folds, s.repeats, &bar)?);
+        let (rows, spent) = sensor_work.run(&folds, s.repeats, &bar)?;
+        results.extend(rows);
+        timings.add(&spent);
     }
     bar.finish_and_clear();
     check_same_folds(&results)?;
@@ -122,6 +127,7 @@ pub fn run_experiments(
         frames: frames.len(),
         features_seconds,
         evaluation_seconds,
+        timings,
         report: s.out.join("report.md"),
     };
     report::write_report(&summary, manifest_path, s)?;
@@ -144,12 +150,18 @@ impl SensorWork {
         folds * self.todo.iter().map(BTreeSet::len).sum::<usize>()
     }
 
-    fn run(self, folds: &SharedFolds, repeats: usize, bar: &ProgressBar) -> Result<Vec<RowResult>> {
+    fn run(
+        self,
+        folds: &SharedFolds,
+        repeats: usize,
+        bar: &ProgressBar,
+    ) -> Result<(Vec<RowResult>, EvalTimings)> {
         let settings: Vec<RowSettings> = self.rows.iter().map(|(_, s, _)| s.clone()).collect();
         let dirs: Vec<&PathBuf> = self.rows.iter().map(|(_, _, d)| d).collect();
-        evaluate_rows(&self.frames, &settings, folds, &self.todo, bar, |i, r, outcome| {
-            cache::save_repeat(dirs[i], r, &outcome)
-        })?;
+        let timings =
+            evaluate_rows(&self.frames, &settings, folds, &self.todo, bar, |i, r, outcome| {
+                cache::save_repeat(dirs[i], r, &outcome)
+            })?;
         let mut out = Vec::new();
         for (i, (id, row, dir)) in self.rows.iter().enumerate() {
             let labels = crate::eval::label_indices(self.frames.iter().map(|f| f.category.as_str())).0;
@@ -176,7 +188,7 @@ impl SensorWork {
                 folds: fingerprints,
             });
         }
-        Ok(out)
+        Ok((out, timings))
     }
 }
 

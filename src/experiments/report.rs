@@ -144,6 +144,16 @@ fn markdown(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSetting
         s.features_seconds,
         s.evaluation_seconds
     );
+    let t = &s.timings;
+    let kinds: Vec<String> = t.classifiers.iter().map(|(k, v)| format!("{k} {v:.0} s")).collect();
+    let _ = writeln!(
+        md,
+        "Of the evaluations: codebooks {:.0} s, encoding {:.0} s, classifiers (fit and test, \
+         summed over rows run side by side) {}.",
+        t.codebooks,
+        t.codes,
+        kinds.join(", ")
+    );
     md
 }
 
@@ -251,6 +261,10 @@ fn to_json(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSettings
         "table3": table3,
         "codebook_curve": curve,
         "rows": rows,
-        "seconds": { "features": s.features_seconds, "evaluations": s.evaluation_seconds },
+        "seconds": {
+            "features": s.features_seconds, "evaluations": s.evaluation_seconds,
+            "codebooks": s.timings.codebooks, "encoding": s.timings.codes,
+            "classifiers": s.timings.classifiers,
+        },
     })
 }
