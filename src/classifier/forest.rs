@@ -11,6 +11,10 @@
 //! Tree `t` draws its bootstrap sample and its candidate features from a generator seeded from
 //! `(seed, t)` alone, so a forest does not depend on how many threads grew it.
 //!
+//! Splits are exact: a node tries every threshold of every candidate feature. How it gets its
+//! rows in order of each candidate feature without sorting them at every node is explained in
+//! `forest/grow.rs`.
+//!
 //! ```
 //! use clothsort::classifier::forest::{MaxFeatures, RandomForestParams};
 //! use clothsort::classifier::{Classifier, Samples};
@@ -36,6 +40,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{argmax, check_training_set, Classifier, Samples};
 use crate::error::{Error, Result};
+
+mod grow;
 
 /// How many features every split of every tree considers.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -224,83 +230,12 @@ pub fn fit(
     }
     let max_features = p.max_features.resolve(n_features)?;
 
-    let (ranks, rank_values, order) = feature_ranks(x);
-    let reciprocals: Vec<f64> = (0..=n_rows).map(|w| 1.0 / w as f64).collect();
-    let grower = TreeGrower {
-        ranks: &ranks,
-        rank_values: &rank_values,
-        order: &order,
-        reciprocals: &reciprocals,
-        n_rows,
-        labels: y,
-        n_classes,
-        n_features,
-        max_features,
-        max_depth: p.max_depth.unwrap_or(usize::MAX),
-        min_samples_leaf: p.min_samples_leaf,
-    };
-
-    let grown: Vec<(Tree, Vec<u32>)> = (0..p.n_trees)
-        .into_par_iter()
-        .map(|t| {
-            let mut rng = tree_rng(p.seed, t);
-            let weights = if p.bootstrap {
-                let mut counts = vec![0u32; n_rows];
-                for _ in 0..n_rows {
-                    counts[rng.below(n_rows)] += 1;
-                }
-                counts
-            } else {
-                vec![1u32; n_rows]
-            };
-            (grower.grow(&mut rng, &weights), weights)
-        })
-        .collect();
+    let grown = grow::grow_trees(x, y, &grow::Settings { params: p, n_classes, max_features });
 
     let oob_accuracy =
         if p.bootstrap { out_of_bag_accuracy(&grown, x, y, n_classes) } else { None };
     let trees = grown.into_iter().map(|(tree, _)| tree).collect();
     Ok(RandomForest { n_classes, n_features, trees, oob_accuracy })
-}
-
-/// Per feature, column-major: every row's rank among the feature's distinct values
-/// (`ranks[f * n + r]`), the distinct values in increasing order (`rank_values[f * n + k]`,
-/// the rest of each column unused) and the rows in increasing order of value
-/// (`order[f * n + k]`).
-///
-/// Nodes sort their rows by rank: a sort of packed integers is several times faster than one
-/// of floats with indices, and the order, the split points and the thresholds are the same.
-fn feature_ranks(x: &Samples) -> (Vec<u32>, Vec<f64>, Vec<u32>) {
-    let (n, d) = (x.rows(), x.cols());
-    let per_feature: Vec<(Vec<u32>, Vec<f64>, Vec<u32>)> = (0..d)
-        .into_par_iter()
-        .map(|f| {
-            let mut by_value: Vec<(f64, u32)> = (0..n).map(|r| (x.row(r)[f], r as u32)).collect();
-            by_value.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let mut ranks = vec![0u32; n];
-            let mut values = vec![0.0; n];
-            let mut rank = 0;
-            for (i, &(v, r)) in by_value.iter().enumerate() {
-                // `<` rather than `total_cmp` so that -0.0 and 0.0 share a rank, as they do
-                // for the `<=` of a split.
-                if i > 0 && by_value[i - 1].0 < v {
-                    rank += 1;
-                }
-                ranks[r as usize] = rank as u32;
-                values[rank] = v;
-            }
-            (ranks, values, by_value.into_iter().map(|(_, r)| r).collect())
-        })
-        .collect();
-    let mut ranks = Vec::with_capacity(n * d);
-    let mut rank_values = Vec::with_capacity(n * d);
-    let mut order = Vec::with_capacity(n * d);
-    for (r, v, o) in per_feature {
-        ranks.extend(r);
-        rank_values.extend(v);
-        order.extend(o);
-    }
-    (ranks, rank_values, order)
 }
 
 /// The generator of tree `tree`. Seeding with `seed + tree` would give neighbouring trees the
@@ -320,24 +255,38 @@ fn out_of_bag_accuracy(
     y: &[usize],
     n_classes: usize,
 ) -> Option<f64> {
-    let verdicts: Vec<Option<bool>> = (0..x.rows())
-        .into_par_iter()
-        .map(|i| {
-            let mut scores = vec![0.0; n_classes];
-            let mut voters = 0usize;
+    let verdicts: Vec<Option<bool>> = row_blocks(x.rows())
+        .flat_map_iter(|rows| {
+            let mut scores = vec![vec![0.0; n_classes]; rows.len()];
+            let mut voters = vec![0usize; rows.len()];
             for (tree, in_bag) in grown {
-                if in_bag[i] == 0 {
-                    tree.add_leaf_distribution(x.row(i), n_classes, &mut scores);
-                    voters += 1;
+                for (i, r) in rows.clone().enumerate() {
+                    if in_bag[r] == 0 {
+                        tree.add_leaf_distribution(x.row(r), n_classes, &mut scores[i]);
+                        voters[i] += 1;
+                    }
                 }
             }
-            (voters > 0).then(|| argmax(&scores) == y[i])
+            rows.zip(scores.into_iter().zip(voters))
+                .map(|(r, (scores, voters))| (voters > 0).then(|| argmax(&scores) == y[r]))
         })
         .collect();
     let judged = verdicts.iter().flatten().count();
     let correct = verdicts.iter().flatten().filter(|&&right| right).count();
     (judged > 0).then(|| correct as f64 / judged as f64)
 }
+
+/// `0..n_rows` in blocks of [`ROW_BLOCK`] rows, in parallel. Scoring a block tree by tree
+/// keeps each tree's nodes in cache for all its rows; every row still adds up the trees in
+/// their order, so its scores are those of scoring it alone.
+fn row_blocks(n_rows: usize) -> impl IndexedParallelIterator<Item = std::ops::Range<usize>> {
+    (0..n_rows.div_ceil(ROW_BLOCK))
+        .into_par_iter()
+        .map(move |b| b * ROW_BLOCK..((b + 1) * ROW_BLOCK).min(n_rows))
+}
+
+/// Rows scored together by [`row_blocks`].
+const ROW_BLOCK: usize = 16;
 
 /// `Node::feature` of a leaf.
 const LEAF: u32 = u32::MAX;
@@ -409,249 +358,6 @@ impl Tree {
     }
 }
 
-/// What growing one tree needs to know about the training set and the settings.
-struct TreeGrower<'a> {
-    /// `ranks[f * n_rows + r]`: rank of row `r`'s value among feature `f`'s distinct values.
-    ranks: &'a [u32],
-    /// `rank_values[f * n_rows + k]`: the `k`-th smallest distinct value of feature `f`.
-    rank_values: &'a [f64],
-    /// `order[f * n_rows + k]`: the row with the `k`-th smallest value of feature `f`.
-    order: &'a [u32],
-    /// `reciprocals[w] = 1 / w`: the split sweep divides by integer weights up to `n_rows`,
-    /// and a table lookup is much cheaper than a division.
-    reciprocals: &'a [f64],
-    n_rows: usize,
-    labels: &'a [usize],
-    n_classes: usize,
-    n_features: usize,
-    max_features: usize,
-    max_depth: usize,
-    min_samples_leaf: usize,
-}
-
-/// The best split found at a node: rows whose rank for `feature` is at most `rank` go left.
-struct Split {
-    feature: usize,
-    rank: u32,
-}
-
-/// Buffers one tree reuses at every node.
-struct Scratch {
-    /// Features in the order of the current node's partial shuffle.
-    feature_order: Vec<u32>,
-    /// The node's rows as `rank << 32 | row`, sorted.
-    sorted: Vec<u64>,
-    /// Class weights left of the sweep position.
-    left: Vec<f64>,
-    /// `node_mark[r] == stamp` for the rows of the node being split.
-    node_mark: Vec<u32>,
-}
-
-impl TreeGrower<'_> {
-    /// Grows one tree on the rows with non-zero `weights` (bootstrap multiplicities), drawing
-    /// candidate features from `rng`.
-    fn grow(&self, rng: &mut SplitMix64, weights: &[u32]) -> Tree {
-        // Each distinct drawn row is kept once, weighted by how often it was drawn: the same
-        // Gini splits as repeating it, with less work (scikit-learn does the same).
-        let mut rows: Vec<u32> =
-            (0..self.n_rows as u32).filter(|&r| weights[r as usize] > 0).collect();
-        let leaf = Node { feature: LEAF, threshold: 0.0, payload: 0 };
-        let mut tree = Tree { nodes: vec![leaf], leaf_counts: Vec::new() };
-        let mut scratch = Scratch {
-            feature_order: (0..self.n_features as u32).collect(),
-            sorted: Vec::with_capacity(rows.len()),
-            left: vec![0.0; self.n_classes],
-            node_mark: vec![0; self.n_rows],
-        };
-        let mut totals = vec![0.0; self.n_classes];
-        // (node index, first row, end of rows, depth); depth first, left child first.
-        let mut pending = vec![(0usize, 0usize, rows.len(), 0usize)];
-        while let Some((node, start, end, depth)) = pending.pop() {
-            totals.fill(0.0);
-            for &r in &rows[start..end] {
-                totals[self.labels[r as usize]] += weights[r as usize] as f64;
-            }
-            let classes_present = totals.iter().filter(|&&w| w > 0.0).count();
-            let splittable = classes_present > 1
-                && depth < self.max_depth
-                && end - start >= 2 * self.min_samples_leaf;
-            let split = if splittable {
-                // Node indices are unique, so the stamp marks exactly this node's rows.
-                let stamp = node as u32 + 1;
-                for &r in &rows[start..end] {
-                    scratch.node_mark[r as usize] = stamp;
-                }
-                self.best_split(&rows[start..end], stamp, weights, &totals, rng, &mut scratch)
-            } else {
-                None
-            };
-            let Some(split) = split else {
-                tree.nodes[node] = self.leaf(&totals, &mut tree.leaf_counts);
-                continue;
-            };
-            let column = self.feature_slice(self.ranks, split.feature);
-            let mid =
-                start + partition(&mut rows[start..end], |r| column[r as usize] <= split.rank);
-            // Between the split's value and the next larger one of the feature, so that the
-            // trained tree sends every training row the way the split did.
-            let values = self.feature_slice(self.rank_values, split.feature);
-            let threshold = midpoint(values[split.rank as usize], values[split.rank as usize + 1]);
-            let left_child = tree.nodes.len();
-            tree.nodes[node] =
-                Node { feature: split.feature as u32, threshold, payload: left_child as u32 };
-            tree.nodes.push(leaf);
-            tree.nodes.push(leaf);
-            pending.push((left_child + 1, mid, end, depth + 1));
-            pending.push((left_child, start, mid, depth + 1));
-        }
-        tree
-    }
-
-    /// Feature `f`'s part of a column-major table.
-    fn feature_slice<'t, T>(&self, table: &'t [T], f: usize) -> &'t [T] {
-        &table[f * self.n_rows..(f + 1) * self.n_rows]
-    }
-
-    /// A leaf with class weights `totals`.
-    fn leaf(&self, totals: &[f64], leaf_counts: &mut Vec<u32>) -> Node {
-        let present: Vec<usize> = (0..self.n_classes).filter(|&c| totals[c] > 0.0).collect();
-        let payload = if present.len() == 1 {
-            present[0]
-        } else {
-            let r = leaf_counts.len() / self.n_classes;
-            leaf_counts.extend(totals.iter().map(|&w| w as u32));
-            self.n_classes + r
-        };
-        Node { feature: LEAF, threshold: 0.0, payload: payload as u32 }
-    }
-
-    /// The node's rows (marked with `stamp`) sorted by their rank for `feature`, packed as
-    /// `rank << 32 | row` into `sorted`; false if the feature is constant on them.
-    fn sort_node_rows(&self, rows: &[u32], stamp: u32, feature: usize, s: &mut Scratch) -> bool {
-        let column = self.feature_slice(self.ranks, feature);
-        let m = rows.len();
-        s.sorted.clear();
-        // A large node is cheaper to pick out of the feature's presorted order (n steps)
-        // than to sort (about m log2 m steps); the result is the same.
-        let log2_m = (usize::BITS - m.leading_zeros()) as usize;
-        if m * log2_m > self.n_rows {
-            // Branch-free: every row is written, and only the node's rows advance the end.
-            s.sorted.resize(self.n_rows + 1, 0);
-            let mut end = 0;
-            for &r in self.feature_slice(self.order, feature) {
-                s.sorted[end] = (column[r as usize] as u64) << 32 | r as u64;
-                end += (s.node_mark[r as usize] == stamp) as usize;
-            }
-            s.sorted.truncate(end);
-            return s.sorted[0] >> 32 != s.sorted[m - 1] >> 32;
-        }
-        let (mut lo, mut hi) = (u32::MAX, 0);
-        for &r in rows {
-            let rank = column[r as usize];
-            lo = lo.min(rank);
-            hi = hi.max(rank);
-            // Rank in the high half, row in the low half: sorting the packed keys sorts by
-            // value.
-            s.sorted.push((rank as u64) << 32 | r as u64);
-        }
-        if lo == hi {
-            return false;
-        }
-        s.sorted.sort_unstable();
-        true
-    }
-
-    /// The split of `rows` with the lowest weighted Gini impurity among `max_features`
-    /// randomly drawn features; `None` when every feature is constant on these rows.
-    ///
-    /// As in scikit-learn, constant features do not end the search: drawing goes on past
-    /// `max_features` until one non-constant feature has been seen or none is left.
-    fn best_split(
-        &self,
-        rows: &[u32],
-        stamp: u32,
-        weights: &[u32],
-        totals: &[f64],
-        rng: &mut SplitMix64,
-        s: &mut Scratch,
-    ) -> Option<Split> {
-        let m = rows.len();
-        let total_weight = totals.iter().sum::<f64>() as usize;
-        let total_square: f64 = totals.iter().map(|w| w * w).sum();
-        let min_leaf = self.min_samples_leaf;
-        let mut best: Option<Split> = None;
-        let mut best_proxy = f64::NEG_INFINITY;
-        let mut seen_non_constant = false;
-        for k in 0..self.n_features {
-            // `k` features have been tried so far.
-            if k >= self.max_features && seen_non_constant {
-                break;
-            }
-            // Partial Fisher-Yates: a uniform draw without replacement from the features not
-            // yet tried at this node, whatever order earlier nodes left them in.
-            let j = k + rng.below(self.n_features - k);
-            s.feature_order.swap(k, j);
-            let feature = s.feature_order[k] as usize;
-            if !self.sort_node_rows(rows, stamp, feature, s) {
-                continue;
-            }
-            seen_non_constant = true;
-
-            // Sweep the thresholds left to right. Minimising the weighted Gini impurity
-            // W_L (1 - sum_c p_Lc^2) + W_R (1 - sum_c p_Rc^2) is maximising the proxy
-            // sum_c L_c^2 / W_L + sum_c R_c^2 / W_R; the weights are integers, so the running
-            // sums of squares are exact.
-            s.left.fill(0.0);
-            let (mut left_weight, mut left_square, mut right_square) = (0, 0.0, total_square);
-            for i in 0..m - 1 {
-                let (rank, r) = ((s.sorted[i] >> 32) as u32, s.sorted[i] as u32 as usize);
-                let c = self.labels[r];
-                let w = weights[r] as f64;
-                let right_c = totals[c] - s.left[c];
-                left_square += 2.0 * s.left[c] * w + w * w;
-                right_square += w * w - 2.0 * right_c * w;
-                s.left[c] += w;
-                left_weight += weights[r] as usize;
-                let next_rank = (s.sorted[i + 1] >> 32) as u32;
-                if next_rank == rank || i + 1 < min_leaf || m - (i + 1) < min_leaf {
-                    continue;
-                }
-                let proxy = left_square * self.reciprocals[left_weight]
-                    + right_square * self.reciprocals[total_weight - left_weight];
-                if proxy > best_proxy {
-                    best_proxy = proxy;
-                    best = Some(Split { feature, rank });
-                }
-            }
-        }
-        best
-    }
-}
-
-/// A threshold `t` with `a <= t < b` for `a < b`, the midpoint where it is representable.
-fn midpoint(a: f64, b: f64) -> f64 {
-    // Halving first cannot overflow; the rounded sum lies in [a, b], and if it rounds up to b
-    // the left side's value a is the only threshold that still separates them.
-    let t = a / 2.0 + b / 2.0;
-    if t < b {
-        t
-    } else {
-        a
-    }
-}
-
-/// Reorders `rows` so that the rows with `goes_left` come first; returns how many they are.
-fn partition(rows: &mut [u32], goes_left: impl Fn(u32) -> bool) -> usize {
-    let mut mid = 0;
-    for i in 0..rows.len() {
-        if goes_left(rows[i]) {
-            rows.swap(mid, i);
-            mid += 1;
-        }
-    }
-    mid
-}
-
 /// A trained random forest; scores are mean leaf class shares (see the module documentation).
 ///
 /// Serialises with serde; deserialisation checks the structure of every tree, so a corrupt
@@ -688,9 +394,26 @@ impl RandomForest {
         self.oob_accuracy
     }
 
-    /// [`Classifier::scores`] of every row of `x`, the rows in parallel.
+    /// [`Classifier::scores`] of every row of `x` (the same values), in parallel.
+    ///
+    /// Panics if `x` does not have [`RandomForest::n_features`] columns.
     pub fn scores_many(&self, x: &Samples) -> Vec<Vec<f64>> {
-        (0..x.rows()).into_par_iter().map(|i| self.scores(x.row(i))).collect()
+        assert_eq!(x.cols(), self.n_features, "random forest: samples have the wrong length");
+        let inv = 1.0 / self.trees.len() as f64;
+        row_blocks(x.rows())
+            .flat_map_iter(|rows| {
+                let mut scores = vec![vec![0.0; self.n_classes]; rows.len()];
+                for tree in &self.trees {
+                    for (r, s) in rows.clone().zip(&mut scores) {
+                        tree.add_leaf_distribution(x.row(r), self.n_classes, s);
+                    }
+                }
+                for s in scores.iter_mut().flatten() {
+                    *s *= inv;
+                }
+                scores
+            })
+            .collect()
     }
 }
 
@@ -974,13 +697,92 @@ mod tests {
         assert!(serde_json::from_value::<RandomForest>(value).is_err());
     }
 
+    /// A seeded data set with ties and partly constant features: 4 noisy classes in 40
+    /// features, some of them rounded to a few levels and some mostly zero.
+    fn fingerprint_data(n: usize, seed: u64) -> (Samples, Vec<usize>) {
+        let mut rng = SplitMix64::new(seed);
+        let mut rows = Vec::new();
+        let mut labels = Vec::new();
+        for i in 0..n {
+            let c = i % 4;
+            let row: Vec<f64> = (0..40)
+                .map(|f| {
+                    let v = (c * (f % 5)) as f64 * 0.3 + 2.0 * rng.next_f64();
+                    match f % 4 {
+                        0 => (v * 2.0).round(),
+                        1 if rng.next_f64() < 0.7 => 0.0,
+                        _ => v,
+                    }
+                })
+                .collect();
+            rows.push(row);
+            labels.push(c);
+        }
+        (Samples::from_rows(&rows), labels)
+    }
+
+    /// n_nodes, the out-of-bag accuracy's bits and an FNV-1a hash of the bits of every score
+    /// of `probe`, with their weighted sum for a readable check.
+    fn fingerprint(forest: &RandomForest, probe: &Samples) -> (usize, u64, u64, f64) {
+        let scores = forest.scores_many(probe);
+        let mut hash = 0xcbf2_9ce4_8422_2325u64;
+        let mut sum = 0.0;
+        for (i, row) in scores.iter().enumerate() {
+            for (c, &s) in row.iter().enumerate() {
+                for b in s.to_bits().to_le_bytes() {
+                    hash = (hash ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+                }
+                sum += (i + 1) as f64 * (c + 1) as f64 * s;
+            }
+        }
+        (forest.n_nodes(), forest.oob_accuracy().map_or(0, f64::to_bits), hash, sum)
+    }
+
+    /// Pins the forest grown on a fixed data set, so that speed-ups cannot change a tree: the
+    /// values were computed by the straightforward per-node sorting implementation.
     #[test]
-    fn midpoint_separates() {
-        assert_eq!(midpoint(1.0, 2.0), 1.5);
-        let a = 1.0f64;
-        let b = f64::from_bits(a.to_bits() + 1);
-        assert_eq!(midpoint(a, b), a);
-        assert!(midpoint(-f64::MAX, f64::MAX).is_finite());
+    fn forest_fingerprint_is_unchanged() {
+        let (x, y) = fingerprint_data(300, 21);
+        let (probe, _) = fingerprint_data(100, 22);
+        let full = RandomForestParams::new()
+            .n_trees(50)
+            .max_features(MaxFeatures::Count(8))
+            .seed(5)
+            .check()
+            .unwrap()
+            .fit(&x, &y, 4)
+            .unwrap();
+        let limited = RandomForestParams::new()
+            .n_trees(50)
+            .max_features(MaxFeatures::Sqrt)
+            .max_depth(Some(6))
+            .min_samples_leaf(3)
+            .seed(6)
+            .check()
+            .unwrap()
+            .fit(&x, &y, 4)
+            .unwrap();
+        let no_bootstrap = RandomForestParams::new()
+            .n_trees(10)
+            .bootstrap(false)
+            .min_samples_leaf(2)
+            .seed(7)
+            .check()
+            .unwrap()
+            .fit(&x, &y, 4)
+            .unwrap();
+        let got = [
+            fingerprint(&full, &probe),
+            fingerprint(&limited, &probe),
+            fingerprint(&no_bootstrap, &probe),
+        ];
+        println!("{got:?}");
+        let want = [
+            (1710, 4607152394802501605, 5142176765441910629, 12848.800000000001),
+            (1586, 4607122370804985801, 2815208584408232713, 12791.598922253634),
+            (382, 0, 15059783195428787937, 12806.45),
+        ];
+        assert_eq!(got, want);
     }
 
     proptest! {
