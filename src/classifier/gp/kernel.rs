@@ -121,11 +121,34 @@ impl KernelHyperparameters {
 /// What a covariance function reads from a pair of inputs: the squared distance for the RBF
 /// kernel, the dot product for the linear one. Hyperparameters only rescale it, so the
 /// optimiser computes the pairs once.
+///
+/// The sum runs in [`LANES`] interleaved partial sums (which the compiler vectorises), in an
+/// order that depends only on the positions, so `pair_base(a, b) == pair_base(b, a)` and
+/// the squared distance of a row to itself is exactly 0.
 pub(super) fn pair_base(kernel: GpKernel, a: &[f64], b: &[f64]) -> f64 {
     match kernel {
-        GpKernel::Rbf => a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum(),
-        GpKernel::Linear => a.iter().zip(b).map(|(p, q)| p * q).sum(),
+        GpKernel::Rbf => lane_sum(a, b, |p, q| (p - q) * (p - q)),
+        GpKernel::Linear => lane_sum(a, b, |p, q| p * q),
     }
+}
+
+/// Partial sums of [`pair_base`].
+const LANES: usize = 8;
+
+/// `Σ_i term(a_i, b_i)` in [`LANES`] partial sums, combined pairwise.
+#[inline]
+fn lane_sum(a: &[f64], b: &[f64], term: impl Fn(f64, f64) -> f64) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let split = a.len().min(b.len()) / LANES * LANES;
+    let mut acc = [0.0; LANES];
+    for (x, y) in a[..split].chunks_exact(LANES).zip(b[..split].chunks_exact(LANES)) {
+        for t in 0..LANES {
+            acc[t] += term(x[t], y[t]);
+        }
+    }
+    let tail: f64 = a[split..].iter().zip(&b[split..]).map(|(&p, &q)| term(p, q)).sum();
+    let quads = [acc[0] + acc[4], acc[1] + acc[5], acc[2] + acc[6], acc[3] + acc[7]];
+    ((quads[0] + quads[2]) + (quads[1] + quads[3])) + tail
 }
 
 /// [`pair_base`] of every pair of training rows.
@@ -151,11 +174,31 @@ impl PairwiseBase {
         PairwiseBase { kernel, values }
     }
 
-    /// The covariance matrix K of the training rows under `h`.
+    /// The covariance matrix K of the training rows under `h`: the lower triangle column by
+    /// column, then mirrored (the table is symmetric, so K is exactly symmetric either way).
     pub(super) fn kernel_matrix(&self, h: &KernelHyperparameters) -> Mat<f64> {
         debug_assert_eq!(h.kernel(), self.kernel);
         let n = self.values.nrows();
-        Mat::from_fn(n, n, |i, j| h.covariance_from_base(self.values[(i, j)]))
+        let mut k = Mat::<f64>::zeros(n, n);
+        for j in 0..n {
+            let base = self.values.col(j).try_as_col_major().expect("a column-major table");
+            let k_j = k.col_as_slice_mut(j);
+            for (k_ij, &b) in k_j[j..].iter_mut().zip(&base.as_slice()[j..]) {
+                *k_ij = h.covariance_from_base(b);
+            }
+        }
+        // Upper triangle from the lower one, in tiles that stay in cache.
+        const TILE: usize = 64;
+        for jb in (0..n).step_by(TILE) {
+            for ib in (0..=jb).step_by(TILE) {
+                for j in jb..(jb + TILE).min(n) {
+                    for i in ib..(ib + TILE).min(j) {
+                        k[(i, j)] = k[(j, i)];
+                    }
+                }
+            }
+        }
+        k
     }
 
     /// The deterministic starting point of the hyperparameter search.

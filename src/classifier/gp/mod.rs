@@ -15,8 +15,12 @@
 //! antithetic samples from a fixed seed, so the same input always gets the same
 //! probabilities; they sum to 1.
 //!
-//! Cost: every Newton step factorises `C` dense `n x n` matrices and keeps `C + 1` of them,
-//! so time grows as `C n³` and memory as `C n²` (n = 840, C = 5: about 40 MB).
+//! Cost: a factorisation of Algorithm 3.3 (`C` dense `n x n` Cholesky factors and inverses)
+//! takes `C n³` flops, and every evaluation of `log q` needs at least one, at the mode. The
+//! mode search reuses factorisations (from the previous mode, or made in single precision)
+//! for most of its Newton steps, so a warm-started evaluation usually costs one or two; see
+//! the `laplace` module. Memory grows as `C n²`: the best mode's matrices, the current
+//! evaluation's and single-precision copies, about 130 MB for n = 840, C = 5.
 //!
 //! ```
 //! use clothsort::classifier::gp::{GpKernel, GpParams};
@@ -60,16 +64,30 @@ const SEARCH_HALF_WIDTH: f64 = 6.907_755_278_982_137; // ln 1000
 /// First simplex edge in log space: one e-fold of each hyperparameter.
 const SEARCH_STEP: f64 = 1.0;
 
+/// The search has converged once the simplex's three values of `log q` lie within this many
+/// nats of each other, and its vertices within [`SIZE_TOLERANCE`] of the best. A difference
+/// of 0.05 in `log q` is a Bayes factor of 1.05 between two hyperparameter settings, far below
+/// anything that tells them apart, and on the 840-row problems the classifiers are trained
+/// on, the last evaluations before it is reached raise `log q` by less than 0.03 in all
+/// (measured on 5 splits of a 5-class stereo feature set, neither accuracy nor test
+/// log-likelihood changed).
+const VALUE_TOLERANCE: f64 = 0.05;
+
+/// See [`VALUE_TOLERANCE`]: 0.1 in the logarithms is 10% in each hyperparameter, well inside
+/// the range over which `log q` changes by less than [`VALUE_TOLERANCE`] there.
+const SIZE_TOLERANCE: f64 = 0.1;
+
 /// Rows of test points handled per batch of matrix products in [`GpClassifier::scores_many`].
 const PREDICTION_BATCH: usize = 256;
 
 /// Unchecked GP classifier settings, a builder; [`GpParams::check`] validates them.
 ///
 /// Defaults: RBF kernel, hyperparameters optimised with at most 40 evaluations of
-/// `log q(y | X, θ)`, starting from the median-distance heuristic (RBF: ℓ = the median
-/// distance between training rows, σ_f = 1; linear: σ_f = 1 / sqrt(mean |x|²), σ_b = 1)
-/// unless set below, and 2000 Monte-Carlo samples (1000 antithetic pairs) per prediction
-/// with seed 0.
+/// `log q(y | X, θ)` (fewer once the search has converged: the simplex's values within 0.05
+/// of each other and its vertices within 10% of the best), starting from the
+/// median-distance heuristic (RBF: ℓ = the median distance between training rows, σ_f = 1;
+/// linear: σ_f = 1 / sqrt(mean |x|²), σ_b = 1) unless set below, and 2000 Monte-Carlo
+/// samples (1000 antithetic pairs) per prediction with seed 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GpParams {
     kernel: GpKernel,
@@ -230,8 +248,9 @@ impl CheckedGpParams {
 /// With optimisation, Nelder-Mead minimises `−log q(y | X, θ)` over the logarithms of the two
 /// hyperparameters, starting at the deterministic start (which is also the first point
 /// evaluated, so the result is never worse than it) and staying within a factor of 1000 of
-/// it; each evaluation's Newton search starts from the best mode so far. The classifier keeps
-/// the best point found.
+/// it, until it has converged (see [`GpParams`]) or spent `max_evaluations`; each
+/// evaluation's Newton search starts from the best mode so far. The classifier keeps the best
+/// point found.
 ///
 /// Fails with [`Error::Input`] for a training set that [`check_training_set`] rejects, without
 /// features, or when no hyperparameters give a usable approximation.
@@ -255,6 +274,18 @@ pub fn fit(
     y: &[usize],
     n_classes: usize,
 ) -> Result<GpClassifier> {
+    fit_with_tolerances(params, x, y, n_classes, VALUE_TOLERANCE, SIZE_TOLERANCE)
+}
+
+/// [`fit`] with the Nelder-Mead convergence tolerances given (see [`VALUE_TOLERANCE`]).
+fn fit_with_tolerances(
+    params: &CheckedGpParams,
+    x: &Samples,
+    y: &[usize],
+    n_classes: usize,
+    value_tolerance: f64,
+    size_tolerance: f64,
+) -> Result<GpClassifier> {
     check_training_set(x, y, n_classes)?;
     if x.cols() == 0 {
         return Err(Error::input("GP classifier needs at least one feature"));
@@ -264,19 +295,27 @@ pub fn fit(
     let start = params.start(&base);
     let (hyperparameters, mode, evaluations) = if p.optimise {
         let start_log = start.to_log();
-        let mut best: Option<(KernelHyperparameters, laplace::Mode)> = None;
+        // The best point so far, with its factorisation in single precision for warm starts.
+        let mut best: Option<(KernelHyperparameters, laplace::Mode, laplace::Factorisation<f32>)> =
+            None;
         let objective = |log: &[f64]| -> f64 {
             if log.iter().zip(&start_log).any(|(v, s)| (v - s).abs() > SEARCH_HALF_WIDTH) {
                 return f64::INFINITY;
             }
             let h = KernelHyperparameters::from_log(p.kernel, log);
             let k = base.kernel_matrix(&h);
-            let warm = best.as_ref().map(|(_, m)| m.alpha.as_ref());
+            let warm = best.as_ref().map(|(_, m, single)| laplace::WarmStart {
+                alpha: m.alpha.as_ref(),
+                latent: m.latent.as_ref(),
+                kernel: m.kernel_f32.as_ref(),
+                factorisation: single,
+            });
             match laplace::find_mode(k.as_ref(), y, n_classes, warm) {
                 Ok(mode) => {
                     let value = mode.log_marginal_likelihood;
-                    if best.as_ref().is_none_or(|(_, b)| value > b.log_marginal_likelihood) {
-                        best = Some((h, mode));
+                    if best.as_ref().is_none_or(|(_, b, _)| value > b.log_marginal_likelihood) {
+                        let single = mode.factorisation.to_precision::<f32>();
+                        best = Some((h, mode, single));
                     }
                     -value
                 }
@@ -286,12 +325,11 @@ pub fn fit(
         };
         let stopping = nelder_mead::Stopping {
             max_evaluations: p.max_evaluations,
-            // log q is a sum over hundreds of rows; 1e-3 of it and 1% in θ are noise.
-            value_tolerance: 1e-3,
-            size_tolerance: 1e-2,
+            value_tolerance,
+            size_tolerance,
         };
         let minimum = nelder_mead::minimise(objective, &start_log, SEARCH_STEP, stopping);
-        let (h, mode) = best.ok_or_else(|| {
+        let (h, mode, _) = best.ok_or_else(|| {
             Error::input("GP Laplace approximation failed at every hyperparameter tried")
         })?;
         (h, mode, minimum.evaluations)
@@ -323,7 +361,7 @@ pub struct LaplaceMode {
     /// The Laplace approximation `log q(y | X, θ)` of the log marginal likelihood (R&W eq.
     /// 3.44).
     pub log_marginal_likelihood: f64,
-    /// Newton steps taken from `f = 0`.
+    /// Newton steps taken from `f = 0`, with a new factorisation or reusing an earlier one.
     pub newton_iterations: usize,
 }
 
@@ -374,10 +412,10 @@ fn to_class_major(m: &Mat<f64>) -> Vec<f64> {
 /// probabilities.
 ///
 /// Keeps the training rows, the hyperparameters and the latent mode `f̂`, and with them the
-/// matrices of Algorithm 3.4 (`y − π̂`, the `E_c` and `M`). Serialisation writes only the
-/// former; deserialisation recomputes the matrices from them (one factorisation, about a
-/// second for 840 rows and 5 classes), which keeps saved models small (the training rows
-/// dominate) and checks their consistency.
+/// matrices of Algorithm 3.4 (`y − π̂`, the `E_c` as triangular factors, and `M`).
+/// Serialisation writes only the former; deserialisation recomputes the matrices from them
+/// (one factorisation, a tenth of a second for 840 rows and 5 classes), which keeps saved
+/// models small (the training rows dominate) and checks their consistency.
 #[derive(Clone)]
 pub struct GpClassifier {
     state: GpState,
@@ -741,6 +779,247 @@ mod tests {
         assert!(matches!(params.fit(&x, &y, 2), Err(Error::Input { .. })));
         let bad_h = KernelHyperparameters::Rbf { length_scale: 0.0, signal_std: 1.0 };
         assert!(matches!(laplace_mode(&x, &y, 3, &bad_h), Err(Error::Parameter { .. })));
+    }
+
+    /// 4 overlapping classes in 30 dimensions: centres uniform in [0, 1]^30 (seed 7), each row
+    /// its class centre plus uniform noise of half-width 1.5, the labels cycling through the
+    /// classes.
+    fn reference_problem(rows: usize, seed: u64) -> (Samples, Vec<usize>) {
+        let (d, n_classes) = (30, 4);
+        let mut rng = SplitMix64::new(7);
+        let centres: Vec<Vec<f64>> =
+            (0..n_classes).map(|_| (0..d).map(|_| rng.next_f64()).collect()).collect();
+        let mut rng = SplitMix64::new(seed);
+        let mut data = Vec::with_capacity(rows * d);
+        let mut labels = Vec::with_capacity(rows);
+        for i in 0..rows {
+            let c = i % n_classes;
+            for centre in &centres[c] {
+                data.push(centre + 1.5 * (2.0 * rng.next_f64() - 1.0));
+            }
+            labels.push(c);
+        }
+        (Samples::new(rows, d, data), labels)
+    }
+
+    fn relative_error(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs().max(f64::MIN_POSITIVE)
+    }
+
+    /// What the implementation with one exact factorisation per Newton step (no reused
+    /// factorisations, no warm start from the previous mode's f) gave on
+    /// `reference_problem(100, 1)` (100 x 30, 4 classes), with default settings but 15
+    /// evaluations and the Nelder-Mead tolerances of then, predicting
+    /// `reference_problem(5, 2)`. Mode searches now take other steps to the same mode, which
+    /// both determine only to within the gradient tolerance (1e-9 on `a`, so up to about
+    /// 1e-6 on `f̂ = K a` with this problem's σ_f). Allowed: log q at fixed hyperparameters
+    /// within 1e-9 relative (found 3e-13), the optimised hyperparameters (15 Nelder-Mead
+    /// evaluations that must take the same path) within 1e-5 relative (found 2e-9), log q
+    /// there within 1e-8 relative (found 2e-9) and the predicted probabilities (seeded Monte
+    /// Carlo) within 1e-4 (found 6e-7). (On a 200-row version of the problem and all 40
+    /// evaluations: 4e-12, equal, 2e-10 and 1e-6.)
+    #[test]
+    fn reproduces_results_recorded_before_the_reused_factorisations() {
+        struct Recorded {
+            kernel: GpKernel,
+            start_log_q: f64,
+            fitted: [f64; 2],
+            fitted_log_q: f64,
+            probabilities: [[f64; 4]; 5],
+        }
+        let recorded = [
+            Recorded {
+                kernel: GpKernel::Rbf,
+                start_log_q: -125.46660835825018,
+                fitted: [10.810412509578727, 7.161718742493711],
+                fitted_log_q: -107.77974818828328,
+                probabilities: [
+                    [
+                        0.7750826408088562,
+                        0.07679049461723679,
+                        0.06249382657417124,
+                        0.08563303799973503,
+                    ],
+                    [
+                        0.02994071410205931,
+                        0.4878217031753811,
+                        0.14284022827591583,
+                        0.3393973544466436,
+                    ],
+                    [
+                        0.3677794304974802,
+                        0.051002520788054624,
+                        0.5159264323005945,
+                        0.06529161641387075,
+                    ],
+                    [
+                        0.19333587901120183,
+                        0.07216893262151776,
+                        0.0566592494933784,
+                        0.6778359388739027,
+                    ],
+                    [
+                        0.5868755103324453,
+                        0.11137908945611229,
+                        0.11283747161463846,
+                        0.18890792859680317,
+                    ],
+                ],
+            },
+            Recorded {
+                kernel: GpKernel::Linear,
+                start_log_q: -115.70521951865288,
+                fitted: [0.5043415191522255, 1.8107660721193872],
+                fitted_log_q: -104.26889164851767,
+                probabilities: [
+                    [
+                        0.8084075553731989,
+                        0.05772573350211875,
+                        0.0507522790893602,
+                        0.08311443203532265,
+                    ],
+                    [
+                        0.020870008321831713,
+                        0.474812250445465,
+                        0.11876272104110785,
+                        0.38555502019159565,
+                    ],
+                    [
+                        0.36706788888228814,
+                        0.028880635292962788,
+                        0.5516740597279272,
+                        0.05237741609682213,
+                    ],
+                    [
+                        0.1902348448876509,
+                        0.07479385275765647,
+                        0.04484731906828731,
+                        0.6901239832864053,
+                    ],
+                    [
+                        0.6281056297553695,
+                        0.09557344293659586,
+                        0.09367377839340435,
+                        0.1826471489146313,
+                    ],
+                ],
+            },
+        ];
+        let (x, y) = reference_problem(100, 1);
+        let (x_test, _) = reference_problem(5, 2);
+        for r in recorded {
+            let start = starting_hyperparameters(r.kernel, &x);
+            let mode = laplace_mode(&x, &y, 4, &start).unwrap();
+            let e = relative_error(mode.log_marginal_likelihood, r.start_log_q);
+            assert!(e < 1e-9, "{:?}: log q at the start differs by {e:e}", r.kernel);
+            let params = GpParams::new().kernel(r.kernel).max_evaluations(15).check().unwrap();
+            let gp = fit_with_tolerances(&params, &x, &y, 4, 1e-3, 1e-2).unwrap();
+            assert_eq!(gp.evaluations(), 15);
+            let fitted = match gp.hyperparameters() {
+                KernelHyperparameters::Rbf { length_scale, signal_std } => {
+                    [length_scale, signal_std]
+                }
+                KernelHyperparameters::Linear { signal_std, bias_std } => [signal_std, bias_std],
+            };
+            for (got, want) in fitted.iter().zip(r.fitted) {
+                let e = relative_error(*got, want);
+                assert!(e < 1e-5, "{:?}: hyperparameters {fitted:?} vs {:?}", r.kernel, r.fitted);
+            }
+            let e = relative_error(gp.log_marginal_likelihood(), r.fitted_log_q);
+            assert!(e < 1e-8, "{:?}: fitted log q differs by {e:e}", r.kernel);
+            for (i, want) in r.probabilities.iter().enumerate() {
+                let got = gp.scores(x_test.row(i));
+                let worst = got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-4, "{:?} row {i}: {got:?} vs {want:?}", r.kernel);
+            }
+        }
+    }
+
+    /// With the default tolerances the search on the problem above stops before the
+    /// tolerances of then did (after 40 and 34 evaluations), within [`VALUE_TOLERANCE`] of
+    /// the `log q` it reached then.
+    #[test]
+    fn default_search_converges_early_without_losing_likelihood() {
+        let (x, y) = reference_problem(100, 1);
+        let then =
+            [(GpKernel::Rbf, 40, -107.57926157859492), (GpKernel::Linear, 34, -104.25013213168688)];
+        for (kernel, evaluations, log_q) in then {
+            let gp = GpParams::new().kernel(kernel).check().unwrap().fit(&x, &y, 4).unwrap();
+            assert!(gp.evaluations() < evaluations, "{kernel:?}: {} evaluations", gp.evaluations());
+            let loss = log_q - gp.log_marginal_likelihood();
+            assert!(loss < VALUE_TOLERANCE, "{kernel:?}: log q {loss} below the old search's");
+        }
+    }
+
+    /// Models serialised by the implementation before the reused factorisations load and
+    /// predict what they predicted then (to rounding).
+    #[test]
+    fn loads_models_saved_before_the_reused_factorisations() {
+        let saved = [
+            (
+                concat!(
+                    r#"{"hyperparameters":{"Rbf":{"length_scale":1.072543662286626,"#,
+                    r#""signal_std":7.38905609893065}},"n_classes":3,"x_train":{"rows":12,"#,
+                    r#""cols":2,"data":[0.0,0.1,0.4,-0.2,-0.3,0.3,0.2,0.5,3.0,0.2,3.4,-0.1,"#,
+                    r#"2.7,0.6,3.1,0.9,0.2,3.1,-0.4,2.8,0.5,3.3,0.1,2.5]},"labels":[0,0,0,0,"#,
+                    r#"1,1,1,1,2,2,2,2],"latent_mode":[3.373341191185058,3.0754985540349082,"#,
+                    r#"3.1470153669087972,3.098324334180494,-1.6436740498098832,"#,
+                    r#"-1.5142878037933372,-1.4898578970064913,-1.5609339282195172,"#,
+                    r#"-1.7032614922545197,-1.4948089365377473,-1.5646180257127948,"#,
+                    r#"-1.368777764420878,-1.697708839909962,-1.4460200223387443,"#,
+                    r#"-1.6568491388395148,-1.6559037357257593,3.3546784971174417,"#,
+                    r#"3.01948112145828,3.143217981227695,3.1141246105397964,"#,
+                    r#"-1.683383083191628,-1.5917511745508677,-1.511238512419668,"#,
+                    r#"-1.7103344409288421,-1.6756323512751496,-1.6294785316962137,"#,
+                    r#"-1.490166228069334,-1.442420598454787,-1.7110044473076018,"#,
+                    r#"-1.5051933176649812,-1.6533600842212421,-1.5531906823203123,"#,
+                    r#"3.386644575446176,3.086560111088635,3.075856538132491,"#,
+                    r#"3.0791122053497375],"log_marginal_likelihood":-6.1404519802461355,"#,
+                    r#""evaluations":8,"predictive_samples":200,"seed":5}"#,
+                ),
+                [
+                    [0.37930170791675755, 0.30996774685222034, 0.3107305452310224],
+                    [0.3994602427200779, 0.22661142433268172, 0.3739283329472402],
+                    [0.30170409811757304, 0.3207260818444532, 0.37756982003797407],
+                ],
+            ),
+            (
+                concat!(
+                    r#"{"hyperparameters":{"Linear":{"signal_std":2.310948749283662,"#,
+                    r#""bias_std":2.398875293967098}},"n_classes":3,"x_train":{"rows":12,"#,
+                    r#""cols":2,"data":[0.0,0.1,0.4,-0.2,-0.3,0.3,0.2,0.5,3.0,0.2,3.4,-0.1,"#,
+                    r#"2.7,0.6,3.1,0.9,0.2,3.1,-0.4,2.8,0.5,3.3,0.1,2.5]},"labels":[0,0,0,0,"#,
+                    r#"1,1,1,1,2,2,2,2],"latent_mode":[1.9388163653353654,1.8963530004923288,"#,
+                    r#"1.9956028727767023,1.3689270391145378,-0.7239233490390008,"#,
+                    r#"-0.7663867138820355,-0.8666487120701406,-1.5076476883306045,"#,
+                    r#"-1.224727277027652,-0.4128627154913127,-1.6805375254139416,"#,
+                    r#"-0.5407588729722846,-1.0297682591948953,-0.3571286673195646,"#,
+                    r#"-1.5245441330387979,-0.9069325046343267,3.102869593986125,"#,
+                    r#"3.7755091858614556,2.5304631596414606,2.9702110700145035,"#,
+                    r#"-1.916129791144238,-2.6339745770793748,-1.57661503830186,"#,
+                    r#"-1.8222865474229974,-0.9090481061404585,-1.5392243331727318,"#,
+                    r#"-0.4710587397379083,-0.4619945344801904,-2.37894624494696,"#,
+                    r#"-3.0091224719792335,-1.663814447571173,-1.4625633816837316,"#,
+                    r#"3.1408570681719046,3.0468372925706717,3.257152563715832,"#,
+                    r#"2.363045420395295],"log_marginal_likelihood":-6.488205442029999,"#,
+                    r#""evaluations":8,"predictive_samples":200,"seed":5}"#,
+                ),
+                [
+                    [0.35321683579724467, 0.46174305514293906, 0.1850401090598162],
+                    [0.3565105660514519, 0.18420246870462786, 0.4592869652439203],
+                    [0.13836689660657542, 0.4395005443314578, 0.4221325590619669],
+                ],
+            ),
+        ];
+        for (json, expected) in saved {
+            let gp: GpClassifier = serde_json::from_str(json).unwrap();
+            for (probe, want) in [[1.5, 0.2], [0.3, 1.4], [2.0, 2.0]].iter().zip(expected) {
+                let got = gp.scores(probe);
+                let worst = got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-9, "{probe:?}: {got:?} vs {want:?}");
+                assert_eq!(gp.predict(probe), crate::classifier::argmax(&want));
+            }
+        }
     }
 
     #[test]
