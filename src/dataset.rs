@@ -106,7 +106,8 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
     };
     let text_field = |name: &str| v["frame"][name].as_str().unwrap_or_default().to_string();
     let bsp = read_descriptors(&frames.join(format!("{key}.bsp.npy")), BSP_DIMS, "BSP")?;
-    let finddd = read_descriptors(&frames.join(format!("{key}.finddd.npy")), FINDDD_DIMS, "FINDDD")?;
+    let finddd =
+        read_descriptors(&frames.join(format!("{key}.finddd.npy")), FINDDD_DIMS, "FINDDD")?;
     Ok(FrameRecord {
         item: text_field("item"),
         category: text_field("category"),
@@ -123,7 +124,10 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
 fn read_descriptors(npy: &Path, dims: usize, what: &str) -> Result<Vec<f32>> {
     let (_, cols, values) = read_npy_matrix_f32(npy)?;
     if cols != dims && !values.is_empty() {
-        return Err(Error::decoding(npy, format!("{cols} columns, {what} descriptors have {dims}")));
+        return Err(Error::decoding(
+            npy,
+            format!("{cols} columns, {what} descriptors have {dims}"),
+        ));
     }
     Ok(values)
 }

@@ -155,7 +155,9 @@ fn extract_frame(
 
 /// Whether frame `key` has every file a finished frame has.
 fn is_done(frames: &Path, key: &str) -> bool {
-    ["json", "bsp.npy", "finddd.npy"].iter().all(|ext| frames.join(format!("{key}.{ext}")).is_file())
+    ["json", "bsp.npy", "finddd.npy"]
+        .iter()
+        .all(|ext| frames.join(format!("{key}.{ext}")).is_file())
 }
 
 /// Writes `out/params.json` for a new folder; refuses a folder made with other parameters.

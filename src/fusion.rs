@@ -162,7 +162,9 @@ pub fn fuse(set: &BlockSet, f: &FrameRecord, codes: &LocalCodes) -> Vec<f64> {
 }
 
 /// How a frame's BSP descriptors become its BSP block.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub enum BspEncoding {
     /// Weighted LLC, sum-pooled, L2 (the paper).
     #[default]
@@ -268,7 +270,9 @@ impl FeatureEncoder {
         let llc = settings.llc.clone().check()?;
         let learn = |block: Block, d: Descriptor, atoms: usize| {
             let wanted = blocks.contains(block);
-            wanted.then(|| fit_descriptor_codebook(frames, d, atoms, settings.sample, seed)).transpose()
+            wanted
+                .then(|| fit_descriptor_codebook(frames, d, atoms, settings.sample, seed))
+                .transpose()
         };
         let codebook = learn(Block::Bsp, Descriptor::Bsp, settings.atoms)?;
         let finddd_codebook = learn(Block::Finddd, Descriptor::Finddd, settings.finddd_atoms)?;

@@ -67,13 +67,16 @@ fn experiments_fill_every_table_on_shared_folds_and_reuse_the_cache() {
     for file in ["report.md", "report.json", "codebook_curve.png"] {
         assert!(out.join(file).is_file(), "{file}");
     }
-    let json: Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let json: Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
     for line in json["table1"].as_array().unwrap() {
         assert!(out.join(line["confusion_png"].as_str().unwrap()).is_file());
         assert_eq!(line["per_class"].as_object().unwrap().len(), 3);
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for heading in ["Table I.", "Table II.", "Table III.", "Codebook size", "83.2", "| Improvement |"] {
+    for heading in
+        ["Table I.", "Table II.", "Table III.", "Codebook size", "83.2", "| Improvement |"]
+    {
         assert!(md.contains(heading), "report.md lacks {heading}");
     }
 

@@ -97,10 +97,16 @@ fn gpu_and_cpu_blocks_agree_on_the_ctu_frames() {
         // conformance tolerance (1e-4 relative or 1e-5 absolute per value).
         assert_eq!(g.finddd.len(), c.finddd.len(), "{name}: FINDDD region counts differ");
         assert!(!c.finddd.is_empty(), "{name}: no FINDDD region");
-        let worst = g.finddd.iter().flatten().zip(c.finddd.iter().flatten()).fold(0f32, |m, (a, b)| {
-            m.max((a - b).abs() / b.abs().max(0.1))
-        });
-        println!("{name}: {} FINDDD descriptors, max scaled difference {worst:.2e}", c.finddd.len());
+        let worst = g
+            .finddd
+            .iter()
+            .flatten()
+            .zip(c.finddd.iter().flatten())
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs() / b.abs().max(0.1)));
+        println!(
+            "{name}: {} FINDDD descriptors, max scaled difference {worst:.2e}",
+            c.finddd.len()
+        );
         assert!(worst <= 1e-4, "{name}: FINDDD descriptors differ by {worst}");
     }
 }

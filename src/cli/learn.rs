@@ -113,9 +113,10 @@ impl LearnArgs {
         };
         let llc = LlcParams::new().weighting(weighting);
         llc.clone().check()?;
-        for (flag, atoms) in
-            [("--codebook-size", self.codebook_size), ("--finddd-codebook-size", self.finddd_codebook_size)]
-        {
+        for (flag, atoms) in [
+            ("--codebook-size", self.codebook_size),
+            ("--finddd-codebook-size", self.finddd_codebook_size),
+        ] {
             if atoms < 2 || self.codebook_sample < atoms {
                 return Err(Error::parameter(format!(
                     "{flag} {atoms} needs at least 2 atoms and --codebook-sample >= it"

@@ -13,9 +13,9 @@ use crate::error::{Error, Result};
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::scaler::MinMaxScaler;
 use folds::{row_folds, split};
-pub use rows::{evaluate_rows, EvalTimings, RepeatOutcome, RowSettings, SharedFolds};
 use indicatif::{ProgressBar, ProgressStyle};
 pub use report::EvalReport;
+pub use rows::{evaluate_rows, EvalTimings, RepeatOutcome, RowSettings, SharedFolds};
 
 /// What to evaluate and how.
 #[derive(Clone, Debug)]
@@ -127,7 +127,8 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
             let x_test = scaler.transform(&t.x.select(&test))?;
             let seed = split_seed(s.seed, r, Some(k));
             let n_classes = report.labels.len();
-            let predicted = run_split(&s.classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
+            let predicted =
+                run_split(&s.classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
             let truth: Vec<usize> = test.iter().map(|&i| y[i]).collect();
             report.add_split(r, &truth, &predicted);
             bar.inc(1);

@@ -193,4 +193,3 @@ fn heat(share: f64) -> [u8; 3] {
     let lerp = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
     [lerp(255.0, 8.0), lerp(255.0, 48.0), lerp(255.0, 140.0)]
 }
-

@@ -119,6 +119,9 @@ impl EvalTimings {
     }
 }
 
+/// One row's result on one split: input dimensions, truth, predictions, seconds taken.
+type RowSplit = (usize, Vec<usize>, Vec<usize>, f64);
+
 /// A codebook: descriptors, atoms, sample size. Rows with equal keys share it.
 type CodebookKey = (Descriptor, usize, usize);
 /// A code: its codebook, the encoding and the LLC settings.
@@ -178,7 +181,7 @@ pub fn evaluate_rows(
             let seed = split_seed(folds.seed, r, Some(k));
             let wanted = active.iter().map(|&i| &rows[i]);
             let codes = split_codes(frames, &train, wanted, seed, &mut timings)?;
-            let results: Vec<Result<(usize, Vec<usize>, Vec<usize>, f64)>> = active
+            let results: Vec<Result<RowSplit>> = active
                 .par_iter()
                 .map(|&i| {
                     let start = Instant::now();
@@ -204,8 +207,14 @@ pub fn evaluate_rows(
                     let scaler = MinMaxScaler::fit(&raw_train)?;
                     let (x_train, x_test) =
                         (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
-                    let predicted =
-                        run_split(&row.classifier, seed, (&x_train, &train), &x_test, &y, labels.len())?;
+                    let predicted = run_split(
+                        &row.classifier,
+                        seed,
+                        (&x_train, &train),
+                        &x_test,
+                        &y,
+                        labels.len(),
+                    )?;
                     let truth = test.iter().map(|&f| y[f]).collect();
                     Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
                 })

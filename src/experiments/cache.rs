@@ -40,7 +40,8 @@ pub fn row_dir(
         "version": 1,
     });
     let key = crc32fast::hash(what.to_string().as_bytes());
-    let safe: String = sensor.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
+    let safe: String =
+        sensor.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
     out.join("rows").join(format!("{id}@{safe}-{key:08x}"))
 }
 

@@ -164,14 +164,18 @@ impl SensorWork {
             })?;
         let mut out = Vec::new();
         for (i, (id, row, dir)) in self.rows.iter().enumerate() {
-            let labels = crate::eval::label_indices(self.frames.iter().map(|f| f.category.as_str())).0;
-            let mut report = EvalReport::new(labels, &row.blocks.name(), row.classifier.kind.name());
+            let labels =
+                crate::eval::label_indices(self.frames.iter().map(|f| f.category.as_str())).0;
+            let mut report =
+                EvalReport::new(labels, &row.blocks.name(), row.classifier.kind.name());
             let mut fingerprints = Vec::new();
             for r in 0..repeats {
                 let outcome = cache::load_repeat(dir, r)?.ok_or_else(|| {
                     Error::input(format!("{}: repeat {r} is missing after the run", dir.display()))
                 })?;
-                if outcome.folds_fingerprint != folds.fingerprint(r) || outcome.labels != report.labels {
+                if outcome.folds_fingerprint != folds.fingerprint(r)
+                    || outcome.labels != report.labels
+                {
                     return Err(Error::input(format!(
                         "{}: repeat {r} was computed on other folds or labels; remove the folder",
                         dir.display()
@@ -201,9 +205,11 @@ fn pending_work(
 ) -> Result<Vec<SensorWork>> {
     let mut work = Vec::new();
     for sensor in &plan.sensors {
-        let mine: Vec<FrameRecord> = frames.iter().filter(|f| &f.sensor == sensor).cloned().collect();
+        let mine: Vec<FrameRecord> =
+            frames.iter().filter(|f| &f.sensor == sensor).cloned().collect();
         let data = cache::frames_fingerprint(&mine.iter().collect::<Vec<_>>());
-        let mut sw = SensorWork { sensor: sensor.clone(), frames: mine, rows: Vec::new(), todo: Vec::new() };
+        let mut sw =
+            SensorWork { sensor: sensor.clone(), frames: mine, rows: Vec::new(), todo: Vec::new() };
         for row in plan.rows.iter().filter(|r| &r.sensor == sensor) {
             let dir = cache::row_dir(&s.out, &row.id, sensor, &row.settings, folds, data);
             let mut todo = BTreeSet::new();

@@ -16,7 +16,13 @@ fn pm((m, s): (f64, f64)) -> String {
 
 /// A paper figure as printed there (80.23 keeps its two decimals, 72 gets one).
 fn paper(p: Option<f64>) -> String {
-    p.map_or("–".into(), |p| if (p * 10.0).fract().abs() < 1e-9 { format!("{p:.1}") } else { format!("{p}") })
+    p.map_or("–".into(), |p| {
+        if (p * 10.0).fract().abs() < 1e-9 {
+            format!("{p:.1}")
+        } else {
+            format!("{p}")
+        }
+    })
 }
 
 /// The result behind a table line on `sensor`; the plan guarantees it exists.
@@ -119,17 +125,28 @@ fn markdown(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSetting
     let _ = writeln!(md, "| Random guess | – | {:.1} | 20 |", 100.0 / labels.len().max(1) as f64);
     for line in &s.plan.table2 {
         let r = &result(s, &line.id, primary).report;
-        let _ = writeln!(md, "| {} | {} | {} | {} |", line.label, r.dims, pm(percent(r)), paper(line.paper));
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} |",
+            line.label,
+            r.dims,
+            pm(percent(r)),
+            paper(line.paper)
+        );
     }
     md += &table3(s);
-    let _ = writeln!(md, "\n## Codebook size ({primary}, SVM RBF)\n\n![codebook size](codebook_curve.png)\n");
+    let _ = writeln!(
+        md,
+        "\n## Codebook size ({primary}, SVM RBF)\n\n![codebook size](codebook_curve.png)\n"
+    );
     let names: Vec<&str> = ["BSP+BoF", "BSP+LLC", "FINDDD+BoF"].to_vec();
     let _ = writeln!(md, "| K | {} |\n|---|---|---|---|", names.join(" | "));
     for &atoms in &s.plan.curve_atoms {
         let _ = write!(md, "| {atoms} |");
         for name in &names {
             let point = s.plan.curve.iter().find(|p| p.atoms == atoms && p.series == *name);
-            let cell = point.map_or("–".into(), |p| pm(percent(&result(s, &p.id, primary).report)));
+            let cell =
+                point.map_or("–".into(), |p| pm(percent(&result(s, &p.id, primary).report)));
             let _ = write!(md, " {cell} |");
         }
         md += "\n";

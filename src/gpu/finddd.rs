@@ -60,7 +60,10 @@ pub(crate) struct FindddReads(Vec<(usize, usize)>);
 impl FindddBuffers {
     /// Asks `rec` to read every chunk back once it has run.
     pub(crate) fn read(&self, rec: &mut Recording<'_>) -> Result<FindddReads> {
-        let slots = self.chunks.iter().map(|c| Ok((rec.read(&c.descriptors)?, rec.read(&c.garment_counts)?)));
+        let slots = self
+            .chunks
+            .iter()
+            .map(|c| Ok((rec.read(&c.descriptors)?, rec.read(&c.garment_counts)?)));
         Ok(FindddReads(slots.collect::<Result<_>>()?))
     }
 }
