@@ -52,7 +52,9 @@ fn extracts_resumes_and_shards_to_identical_outputs() {
     let o = run(&["extract", "--manifest", m, "--out", full.to_str().unwrap(), "--jobs", "2"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let first = outputs(&full);
-    assert_eq!(first.len(), 4 * 2 + 1);
+    // Per frame its JSON, BSP and FINDDD descriptors; then the index.
+    assert_eq!(first.len(), 4 * 3 + 1);
+    assert!(first.contains_key("frames/j1.png.finddd.npy"));
     let index = String::from_utf8(first["index.csv"].clone()).unwrap();
     assert_eq!(index.lines().count(), 5);
     assert!(index.contains("t2.png,t2.png,p2,polo,xtion"));
