@@ -177,24 +177,39 @@ pub enum BspEncoding {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CodebookSettings {
     pub atoms: usize,
+    /// Descriptors sampled to learn the BSP codebook.
     pub sample: usize,
     pub llc: LlcParams,
     pub encoding: BspEncoding,
     /// Atoms of the FINDDD codebook (its block is always a hard-assignment BoF).
     #[serde(default = "default_finddd_atoms")]
     pub finddd_atoms: usize,
+    /// Descriptors sampled to learn the FINDDD codebook.
+    #[serde(default = "default_finddd_sample")]
+    pub finddd_sample: usize,
 }
 
 /// The paper's FINDDD codebook size (V-A: 512; the authors' code uses 256).
 pub const FINDDD_ATOMS: usize = 512;
 
+/// Descriptors sampled to learn a FINDDD codebook. The paper samples 1e5 for FINDDD and BSP
+/// alike; FINDDD's 208-d k-means at K = 512 on 1e5 descriptors takes minutes per codebook on
+/// two cores (its distances are 8 times BSP's), and the experiments learn one per split, so
+/// the default is 2e4 (the authors' code samples about 5e4). Pass the paper's value to
+/// reproduce it exactly.
+pub const FINDDD_SAMPLE: usize = 20_000;
+
 fn default_finddd_atoms() -> usize {
     FINDDD_ATOMS
 }
 
+fn default_finddd_sample() -> usize {
+    FINDDD_SAMPLE
+}
+
 impl Default for CodebookSettings {
     /// The paper: K = 256 atoms from 1e5 sampled descriptors, LLC k = 5, beta = 1e-4; 512
-    /// atoms for FINDDD.
+    /// atoms for FINDDD, from [`FINDDD_SAMPLE`] descriptors.
     fn default() -> Self {
         CodebookSettings {
             atoms: 256,
@@ -202,6 +217,7 @@ impl Default for CodebookSettings {
             llc: LlcParams::new(),
             encoding: BspEncoding::Llc,
             finddd_atoms: FINDDD_ATOMS,
+            finddd_sample: FINDDD_SAMPLE,
         }
     }
 }
@@ -268,14 +284,13 @@ impl FeatureEncoder {
         seed: u64,
     ) -> Result<(FeatureEncoder, Samples)> {
         let llc = settings.llc.clone().check()?;
-        let learn = |block: Block, d: Descriptor, atoms: usize| {
+        let learn = |block: Block, d: Descriptor, atoms: usize, sample: usize| {
             let wanted = blocks.contains(block);
-            wanted
-                .then(|| fit_descriptor_codebook(frames, d, atoms, settings.sample, seed))
-                .transpose()
+            wanted.then(|| fit_descriptor_codebook(frames, d, atoms, sample, seed)).transpose()
         };
-        let codebook = learn(Block::Bsp, Descriptor::Bsp, settings.atoms)?;
-        let finddd_codebook = learn(Block::Finddd, Descriptor::Finddd, settings.finddd_atoms)?;
+        let codebook = learn(Block::Bsp, Descriptor::Bsp, settings.atoms, settings.sample)?;
+        let finddd_codebook =
+            learn(Block::Finddd, Descriptor::Finddd, settings.finddd_atoms, settings.finddd_sample)?;
         let local = LocalCodebooks {
             bsp: codebook.as_ref().map(|cb| (cb, settings.encoding)),
             finddd: finddd_codebook.as_ref(),

@@ -25,9 +25,13 @@ pub struct ExperimentsArgs {
     pub repeats: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Descriptors sampled from each split's training frames to learn each codebook.
+    /// Descriptors sampled from each split's training frames to learn each BSP codebook.
     #[arg(long, default_value_t = 100_000)]
     pub codebook_sample: usize,
+    /// Descriptors sampled to learn each FINDDD codebook (the paper: 1e5; see
+    /// `fusion::FINDDD_SAMPLE`).
+    #[arg(long, default_value_t = crate::fusion::FINDDD_SAMPLE)]
+    pub finddd_codebook_sample: usize,
     /// BSP codebook atoms of every row but the curve's.
     #[arg(long, default_value_t = 256)]
     pub codebook_size: usize,
@@ -60,7 +64,11 @@ pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
     let params = load_params(a.params.as_deref())?;
     let classifier = ClassifierSettings { c: a.c, trees: a.trees, ..ClassifierSettings::default() };
     classifier.check()?;
-    let codebook = CodebookSettings { sample: a.codebook_sample, ..CodebookSettings::default() };
+    let codebook = CodebookSettings {
+        sample: a.codebook_sample,
+        finddd_sample: a.finddd_codebook_sample,
+        ..CodebookSettings::default()
+    };
     let settings = ExperimentSettings {
         out: a.out.clone(),
         folds: a.folds,

@@ -47,9 +47,13 @@ pub struct LearnArgs {
     /// Atoms of the FINDDD codebook (block F).
     #[arg(long, default_value_t = crate::fusion::FINDDD_ATOMS)]
     pub finddd_codebook_size: usize,
-    /// Descriptors sampled from the training frames to learn each codebook.
+    /// Descriptors sampled from the training frames to learn the BSP codebook.
     #[arg(long, default_value_t = 100_000)]
     pub codebook_sample: usize,
+    /// Descriptors sampled to learn the FINDDD codebook (the paper: 1e5; see
+    /// `fusion::FINDDD_SAMPLE`).
+    #[arg(long, default_value_t = crate::fusion::FINDDD_SAMPLE)]
+    pub finddd_codebook_sample: usize,
     /// LLC atom weighting: paper, authors-code or none.
     #[arg(long, default_value = "paper", value_parser = ["paper", "authors-code", "none"])]
     pub atom_weighting: String,
@@ -113,13 +117,18 @@ impl LearnArgs {
         };
         let llc = LlcParams::new().weighting(weighting);
         llc.clone().check()?;
-        for (flag, atoms) in [
-            ("--codebook-size", self.codebook_size),
-            ("--finddd-codebook-size", self.finddd_codebook_size),
+        for (flag, atoms, sample_flag, sample) in [
+            ("--codebook-size", self.codebook_size, "--codebook-sample", self.codebook_sample),
+            (
+                "--finddd-codebook-size",
+                self.finddd_codebook_size,
+                "--finddd-codebook-sample",
+                self.finddd_codebook_sample,
+            ),
         ] {
-            if atoms < 2 || self.codebook_sample < atoms {
+            if atoms < 2 || sample < atoms {
                 return Err(Error::parameter(format!(
-                    "{flag} {atoms} needs at least 2 atoms and --codebook-sample >= it"
+                    "{flag} {atoms} needs at least 2 atoms and {sample_flag} >= it"
                 )));
             }
         }
@@ -130,6 +139,7 @@ impl LearnArgs {
             llc,
             encoding,
             finddd_atoms: self.finddd_codebook_size,
+            finddd_sample: self.finddd_codebook_sample,
         })
     }
 

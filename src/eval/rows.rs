@@ -135,7 +135,7 @@ fn code_keys(row: &RowSettings) -> Vec<(Block, CodeKey)> {
         keys.push((Block::Bsp, ((Descriptor::Bsp, c.atoms, c.sample), c.encoding, llc(&c.llc))));
     }
     if row.blocks.contains(Block::Finddd) {
-        let book = (Descriptor::Finddd, c.finddd_atoms, c.sample);
+        let book = (Descriptor::Finddd, c.finddd_atoms, c.finddd_sample);
         keys.push((Block::Finddd, (book, BspEncoding::Bof, String::new())));
     }
     keys

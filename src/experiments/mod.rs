@@ -249,12 +249,20 @@ fn check_settings(s: &ExperimentSettings) -> Result<()> {
     // LLC codes each descriptor with its `neighbours` nearest atoms: BSP codebooks (the
     // curve's too) need at least that many.
     let least = s.codebook.llc.clone().check()?.neighbours().max(2);
-    for &k in a.curve.iter().chain([&a.bsp, &a.finddd]) {
-        if k < least || k > s.codebook.sample {
+    let (bsp_sample, finddd_sample) = (s.codebook.sample, s.codebook.finddd_sample);
+    // The curve has BSP and FINDDD codebooks of every size.
+    let sizes = a.curve.iter().flat_map(|&k| {
+        [(k, "--codebook-sample", bsp_sample), (k, "--finddd-codebook-sample", finddd_sample)]
+    });
+    let sizes = sizes.chain([
+        (a.bsp, "--codebook-sample", bsp_sample),
+        (a.finddd, "--finddd-codebook-sample", finddd_sample),
+    ]);
+    for (k, flag, sample) in sizes {
+        if k < least || k > sample {
             return Err(Error::parameter(format!(
                 "codebook size {k} must be at least {least} (the LLC neighbours) and at most \
-                 --codebook-sample ({})",
-                s.codebook.sample
+                 {flag} ({sample})"
             )));
         }
     }

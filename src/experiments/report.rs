@@ -88,7 +88,8 @@ fn markdown(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSetting
          garment item, repeated {} times (seed {}), the same folds for every row and sensor. \
          Accuracy: mean ± std over the repeats (each repeat pools its folds' test frames); \
          per-class: recall from the confusion matrix summed over all splits. Codebooks: \
-         k-means on at most {} descriptors sampled from each split's training frames. The \
+         k-means on at most {} BSP and {} FINDDD descriptors sampled from each split's \
+         training frames. The \
          paper's figures (Sun et al. 2017, their robot-head and Xtion data) are given for \
          reference only: these are the results on this manifest's frames.\n",
         manifest.display(),
@@ -98,6 +99,7 @@ fn markdown(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSetting
         settings.repeats,
         settings.seed,
         settings.codebook.sample,
+        settings.codebook.finddd_sample,
     );
     let _ = writeln!(md, "## Table I. Feature representations ({primary}, SVM RBF)\n");
     let _ = write!(md, "| Features | Dims | Accuracy (%) |");
@@ -272,6 +274,7 @@ fn to_json(s: &ExperimentSummary, manifest: &Path, settings: &ExperimentSettings
         "protocol": {
             "folds": settings.folds, "repeats": settings.repeats, "seed": settings.seed,
             "split": "item", "codebook_sample": settings.codebook.sample,
+            "finddd_codebook_sample": settings.codebook.finddd_sample,
         },
         "table1": s.plan.table1.iter().map(|l| line_json(s, l, true)).collect::<Vec<_>>(),
         "table2": s.plan.table2.iter().map(|l| line_json(s, l, true)).collect::<Vec<_>>(),
