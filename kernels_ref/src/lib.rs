@@ -8,6 +8,7 @@ pub mod contours;
 pub mod curvature;
 pub mod distance_transform;
 pub mod finddd;
+pub mod grasp;
 pub mod grid;
 pub mod height_map;
 pub mod lbp;
