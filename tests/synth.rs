@@ -280,3 +280,32 @@ fn bad_synth_options_are_usage_errors() {
         Command::new(BIN).args(["synth", "--sensor", "lidar", "--out"]).arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// The bytes of a small dataset (both sensors, 96x64), recorded before pile scenes were
+/// added to the generator: any change to the single-garment output shows here. Values from
+/// this machine's libm; a platform whose `exp`/`sin` round differently would differ too.
+#[test]
+fn single_garment_output_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = SynthParams {
+        categories: vec!["tshirt".into(), "jeans".into()],
+        items_per_class: 2,
+        configs_per_item: 2,
+        width: 96,
+        height: 64,
+        sensors: vec![Sensor::Stereo, Sensor::Xtion],
+        seed: 2017,
+    };
+    synthesize(&p.check().unwrap(), dir.path(), false).unwrap();
+    let files = tree(dir.path());
+    let mut all = crc32fast::Hasher::new();
+    let mut listing = String::new();
+    for (path, bytes) in &files {
+        let crc = crc32fast::hash(bytes);
+        all.update(path.as_bytes());
+        all.update(&crc.to_le_bytes());
+        listing.push_str(&format!("{path} {crc:08x}\n"));
+    }
+    assert_eq!(files.len(), 33, "{listing}");
+    assert_eq!(format!("{:08x}", all.finalize()), "708f1efa", "{listing}");
+}
