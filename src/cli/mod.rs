@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 
 mod experiments;
 mod learn;
+mod synth;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use synth::SynthArgs;
 
 #[derive(Parser, Debug)]
 #[command(name = "clothsort", version, about = "Garment recognition from one depth map")]
@@ -42,34 +44,9 @@ pub enum Command {
     Classify(ClassifyArgs),
     /// The paper's comparisons (Tables I-III, codebook-size curve) on a dataset, into a report.
     Experiments(ExperimentsArgs),
-    /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv).
+    /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv), or
+    /// piles of garments for the sorting task (--scene pile).
     Synth(SynthArgs),
-}
-
-#[derive(Args, Debug)]
-pub struct SynthArgs {
-    /// Output folder (created); manifest.csv is written last.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Garment items per category (the paper: 10).
-    #[arg(long, default_value_t = 10)]
-    pub items_per_class: usize,
-    /// Crumpled configurations per item (the paper: 21).
-    #[arg(long, default_value_t = 21)]
-    pub configs_per_item: usize,
-    #[arg(long, default_value_t = 640)]
-    pub width: usize,
-    #[arg(long, default_value_t = 480)]
-    pub height: usize,
-    /// stereo (low noise, texture kept), xtion (quantised, smoothed, holes) or both (each
-    /// configuration rendered by both sensors).
-    #[arg(long, default_value = "stereo", value_parser = ["stereo", "xtion", "both"])]
-    pub sensor: String,
-    /// Comma-separated subset of tshirt,shirt,sweater,jeans,towel.
-    #[arg(long, default_value = "tshirt,shirt,sweater,jeans,towel", value_delimiter = ',')]
-    pub categories: Vec<String>,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
 }
 
 #[derive(Args, Debug)]
@@ -149,7 +126,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Features(a) => features(&a),
         Command::Demo(a) => demo(&a),
         Command::Extract(a) => extract_command(&a),
-        Command::Synth(a) => synth_command(&a),
+        Command::Synth(a) => synth::synth_command(&a),
         Command::Eval(a) => learn::eval_command(&a),
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
@@ -337,32 +314,4 @@ fn jobs(requested: Option<usize>) -> Result<usize> {
         return Err(Error::parameter("--jobs must be at least 1"));
     }
     Ok(jobs)
-}
-
-fn synth_command(a: &SynthArgs) -> Result<()> {
-    use crate::synth::{synthesize, Sensor, SynthParams};
-    let sensors = match a.sensor.as_str() {
-        "stereo" => vec![Sensor::Stereo],
-        "xtion" => vec![Sensor::Xtion],
-        _ => vec![Sensor::Stereo, Sensor::Xtion],
-    };
-    let params = SynthParams {
-        categories: a.categories.iter().map(|c| c.trim().to_string()).collect(),
-        items_per_class: a.items_per_class,
-        configs_per_item: a.configs_per_item,
-        width: a.width,
-        height: a.height,
-        sensors,
-        seed: a.seed,
-    }
-    .check()?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
-    let s = synthesize(&params, &a.out, true)?;
-    eprintln!(
-        "clothsort synth: {} frames in {:.1} s, manifest {}",
-        s.frames,
-        s.seconds,
-        s.manifest.display()
-    );
-    Ok(())
 }

@@ -11,12 +11,16 @@
 //! - **Sensors** ([`sensor`]): a tilted table 0.7-0.9 m below the camera; `stereo` keeps the
 //!   texture under 0.15 mm noise, `xtion` quantises, smooths and drops pixels.
 //!
+//! - **Piles** ([`pile`]): several garments dropped on one table, stacked in drop order, for
+//!   the sorting task (pick the top garment, recognise it, grasp it on a fold, remove it).
+//!
 //! Every item, configuration and sensor draws from its own seeded stream, so a frame is the
 //! same whatever else is generated alongside it, and the whole output is byte-identical for a
 //! seed.
 
 pub mod crumple;
 pub mod garment;
+pub mod pile;
 pub mod random;
 pub mod sensor;
 
@@ -120,12 +124,25 @@ pub fn item_id(category: &str, i: usize) -> String {
     format!("{category}-{i:02}")
 }
 
+/// The key of item `item` of `category` in every draw about it; `fallback_class` stands in
+/// for a category the generator does not know.
+fn item_key(category: &str, fallback_class: usize, item: usize) -> u64 {
+    let class_key = CATEGORIES.iter().position(|c| *c == category).unwrap_or(fallback_class);
+    class_key as u64 * 1_000_003 + item as u64
+}
+
+/// Item `item` of `category` (one of [`CATEGORIES`]) as every scene of run `seed` sees it:
+/// the same item in a dataset frame and in a pile.
+pub fn draw_item(seed: u64, category: &str, item: usize) -> Item {
+    let fallback = CATEGORIES.len();
+    Item::draw(category, &mut stream(seed, 1, item_key(category, fallback, item), 0))
+}
+
 /// Generates configuration `config` of item `item` of category number `class`.
 pub fn synth_frame(p: &CheckedSynthParams, class: usize, item: usize, config: usize) -> SynthFrame {
     let p = p.get();
     let category = &p.categories[class];
-    let class_key = CATEGORIES.iter().position(|c| c == category).unwrap_or(class) as u64;
-    let item_key = class_key * 1_000_003 + item as u64;
+    let item_key = item_key(category, class, item);
     let it = Item::draw(category, &mut stream(p.seed, 1, item_key, 0));
     let mut rng = stream(p.seed, 2, item_key, config as u64);
     let scene = Scene::draw(&mut rng);

@@ -75,21 +75,75 @@ impl Scene {
     }
 }
 
+/// A height field over table coordinates (mm) that [`march`] can render: one garment's
+/// [`ClothHeights`], or a pile of them.
+pub trait Surface: Sync {
+    /// Height above the table at table point `(a, b)`.
+    fn height_at(&self, a: f64, b: f64) -> f64;
+    /// Whether cloth lies at table point `(a, b)`.
+    fn garment_at(&self, a: f64, b: f64) -> bool;
+}
+
+impl Surface for ClothHeights {
+    fn height_at(&self, a: f64, b: f64) -> f64 {
+        ClothHeights::height_at(self, a, b)
+    }
+
+    fn garment_at(&self, a: f64, b: f64) -> bool {
+        ClothHeights::garment_at(self, a, b)
+    }
+}
+
 /// Noise-free depth (mm) and labels of a configuration seen by `cam`, by marching each pixel's
 /// ray onto the height field (a fixed-point iteration: cloth is far flatter than the rays
 /// are steep).
-pub fn render(
+pub fn render<S: Surface>(
     scene: &Scene,
     cam: &Intrinsics,
     width: usize,
     height: usize,
-    cloth: &ClothHeights,
+    cloth: &S,
 ) -> (Grid<f32>, Grid<u8>) {
+    march(scene, cam, width, height, cloth, Hit::FixedPoint(3), MASK_BACKGROUND, |a, b| {
+        if cloth.garment_at(a, b) {
+            MASK_GARMENT
+        } else {
+            MASK_TABLE
+        }
+    })
+}
+
+/// How [`march`] finds where a ray meets the surface.
+#[derive(Clone, Copy, Debug)]
+pub enum Hit {
+    /// A few fixed-point steps from the table: exact enough for one garment, whose slopes
+    /// are gentle next to the rays', and what the dataset is rendered with.
+    FixedPoint(usize),
+    /// The first crossing found stepping down the ray from `top_mm` above the table by
+    /// `step_mm` of depth, refined by bisection: for piles, whose cliffs where a garment
+    /// ends on another can throw a fixed-point step off the surface.
+    FirstCrossing { top_mm: f64, step_mm: f64 },
+}
+
+/// [`render`] with any way to [`Hit`] the surface and any per-pixel label: `off_table`
+/// where the ray misses the table, else `label` of the table point `(a, b)` under the
+/// surface point the ray hits.
+#[allow(clippy::too_many_arguments)]
+pub fn march<S: Surface, L: Copy + Send + Sync>(
+    scene: &Scene,
+    cam: &Intrinsics,
+    width: usize,
+    height: usize,
+    cloth: &S,
+    hit: Hit,
+    off_table: L,
+    label: impl Fn(f64, f64) -> L + Sync,
+) -> (Grid<f32>, Grid<L>) {
     let (up, e1, e2) = scene.frame();
     let centre = [0.0, 0.0, scene.distance_mm];
     let up_c = dot(up, centre);
     let mut depth = Grid::new(width, height, 0.0f32);
-    let mut labels = Grid::new(width, height, MASK_BACKGROUND);
+    let mut labels = Grid::new(width, height, off_table);
     depth
         .data_mut()
         .par_chunks_mut(width)
@@ -109,16 +163,55 @@ pub fn render(
                     d_row[u] = ((up_c - FLOOR_DROP_MM) / up_r) as f32;
                     continue;
                 }
-                for _ in 0..3 {
-                    let (a, b) = table_xy(t);
-                    t = (cloth.height_at(a, b) + up_c) / up_r;
+                match hit {
+                    Hit::FixedPoint(iterations) => {
+                        for _ in 0..iterations {
+                            let (a, b) = table_xy(t);
+                            t = (cloth.height_at(a, b) + up_c) / up_r;
+                        }
+                    }
+                    Hit::FirstCrossing { top_mm, step_mm } => {
+                        // Height of the ray above the surface at depth t (the ray is at
+                        // height t * up_r - up_c above the table).
+                        let gap = |t: f64| {
+                            let (a, b) = table_xy(t);
+                            t * up_r - up_c - cloth.height_at(a, b)
+                        };
+                        t = first_crossing(gap, (top_mm + up_c) / up_r, t, step_mm);
+                    }
                 }
                 let (a, b) = table_xy(t);
                 d_row[u] = t as f32;
-                l_row[u] = if cloth.garment_at(a, b) { MASK_GARMENT } else { MASK_TABLE };
+                l_row[u] = label(a, b);
             }
         });
     (depth, labels)
+}
+
+/// The first `t` in `from..=to` where `gap` is no longer positive, stepping by `step` and
+/// bisecting the last step; `to` when it never is before.
+fn first_crossing(gap: impl Fn(f64) -> f64, from: f64, to: f64, step: f64) -> f64 {
+    let mut lo = from;
+    if gap(lo) <= 0.0 {
+        return lo;
+    }
+    while lo < to {
+        let hi = (lo + step).min(to);
+        if gap(hi) <= 0.0 {
+            let mut hi = hi;
+            for _ in 0..10 {
+                let mid = 0.5 * (lo + hi);
+                if gap(mid) > 0.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            return hi;
+        }
+        lo = hi;
+    }
+    to
 }
 
 /// What `sensor` records of the true depth `z` (mm): depth PNG units, 0 = no reading.

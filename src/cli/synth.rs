@@ -1,0 +1,100 @@
+//! `clothsort synth`: a dataset of single crumpled garments, or piles of them.
+
+use crate::error::{Error, Result};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output folder (created); manifest.csv (piles: piles.csv) is written last.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// single: one garment per frame, the dataset for training (manifest.csv); pile:
+    /// piles of garments on the table for the sorting task (piles.csv).
+    #[arg(long, default_value = "single", value_parser = ["single", "pile"])]
+    pub scene: String,
+    /// Garment items per category (the paper: 10). Piles draw from items
+    /// --item-offset .. --item-offset + this of each category.
+    #[arg(long, default_value_t = 10)]
+    pub items_per_class: usize,
+    /// Crumpled configurations per item (the paper: 21).
+    #[arg(long, default_value_t = 21)]
+    pub configs_per_item: usize,
+    /// Garments per pile (pile scenes).
+    #[arg(long, default_value_t = 5)]
+    pub garments: usize,
+    /// Number of piles (pile scenes).
+    #[arg(long, default_value_t = 10)]
+    pub piles: usize,
+    /// First item index piles draw from: the default 10 keeps piles to items a default
+    /// dataset (items 0..9) never trained on (pile scenes).
+    #[arg(long, default_value_t = 10)]
+    pub item_offset: usize,
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    /// stereo (low noise, texture kept), xtion (quantised, smoothed, holes) or both (each
+    /// configuration rendered by both sensors).
+    #[arg(long, default_value = "stereo", value_parser = ["stereo", "xtion", "both"])]
+    pub sensor: String,
+    /// Comma-separated subset of tshirt,shirt,sweater,jeans,towel.
+    #[arg(long, default_value = "tshirt,shirt,sweater,jeans,towel", value_delimiter = ',')]
+    pub categories: Vec<String>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
+    use crate::synth::pile::{synthesize_piles, PileParams};
+    use crate::synth::{synthesize, Sensor, SynthParams};
+    let sensors = match a.sensor.as_str() {
+        "stereo" => vec![Sensor::Stereo],
+        "xtion" => vec![Sensor::Xtion],
+        _ => vec![Sensor::Stereo, Sensor::Xtion],
+    };
+    let categories: Vec<String> = a.categories.iter().map(|c| c.trim().to_string()).collect();
+    if a.scene == "pile" {
+        let params = PileParams {
+            garments: a.garments,
+            categories,
+            items_per_class: a.items_per_class,
+            item_offset: a.item_offset,
+            width: a.width,
+            height: a.height,
+            sensors,
+            seed: a.seed,
+            piles: a.piles,
+        }
+        .check()?;
+        std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+        let s = synthesize_piles(&params, &a.out, true)?;
+        eprintln!(
+            "clothsort synth: {} piles of {} garments in {:.1} s, index {}",
+            s.piles,
+            a.garments,
+            s.seconds,
+            s.index.display()
+        );
+        return Ok(());
+    }
+    let params = SynthParams {
+        categories,
+        items_per_class: a.items_per_class,
+        configs_per_item: a.configs_per_item,
+        width: a.width,
+        height: a.height,
+        sensors,
+        seed: a.seed,
+    }
+    .check()?;
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let s = synthesize(&params, &a.out, true)?;
+    eprintln!(
+        "clothsort synth: {} frames in {:.1} s, manifest {}",
+        s.frames,
+        s.seconds,
+        s.manifest.display()
+    );
+    Ok(())
+}
