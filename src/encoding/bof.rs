@@ -5,10 +5,10 @@
 //! with different numbers of descriptors compare; a frame with no descriptors encodes as all
 //! zeros.
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::kmeans::{check_descriptors, nearest_atom, Codebook, CHUNK_ROWS};
+use super::kmeans::{check_descriptors, Codebook};
+use super::nearest::AtomTable;
 use crate::error::Result;
 
 /// Normalisation of a BoF histogram.
@@ -34,21 +34,9 @@ pub enum BofNorm {
 pub fn bof_histogram(codebook: &Codebook, descriptors: &[f32]) -> Result<Vec<u64>> {
     let dim = codebook.dim();
     check_descriptors(descriptors, dim, "bag of features")?;
-    let partial_counts: Vec<Vec<u64>> = descriptors
-        .par_chunks(CHUNK_ROWS * dim)
-        .map(|rows| {
-            let mut counts = vec![0u64; codebook.k()];
-            for x in rows.chunks_exact(dim) {
-                counts[nearest_atom(codebook.atoms(), dim, x).0] += 1;
-            }
-            counts
-        })
-        .collect();
     let mut counts = vec![0u64; codebook.k()];
-    for partial in &partial_counts {
-        for (c, p) in counts.iter_mut().zip(partial) {
-            *c += p;
-        }
+    for (j, _) in AtomTable::new(codebook.atoms(), dim).nearest(descriptors) {
+        counts[j] += 1;
     }
     Ok(counts)
 }
@@ -120,6 +108,25 @@ mod tests {
         };
         assert_eq!(on(1), vec![1000, 2000, 1000]);
         assert_eq!(on(2), vec![1000, 2000, 1000]);
+    }
+
+    #[test]
+    fn counts_are_those_of_the_full_scan() {
+        use crate::encoding::kmeans::{nearest_atom, tests::normal};
+        use kernels_ref::rng::SplitMix64;
+        for (k, dim, scale) in [(64, 25, 1.0), (512, 208, 1e-3), (32, 7, 1e3)] {
+            let mut rng = SplitMix64::new(k as u64);
+            let mut values = |n: usize| -> Vec<f32> {
+                (0..n).map(|_| (scale * normal(&mut rng)) as f32).collect()
+            };
+            let codebook = Codebook::new(dim, values(k * dim), vec![1; k]).unwrap();
+            let descriptors = values(700 * dim);
+            let mut expected = vec![0u64; k];
+            for x in descriptors.chunks_exact(dim) {
+                expected[nearest_atom(codebook.atoms(), dim, x).0] += 1;
+            }
+            assert_eq!(bof_histogram(&codebook, &descriptors).unwrap(), expected);
+        }
     }
 
     #[test]

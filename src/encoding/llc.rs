@@ -15,7 +15,8 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::kmeans::{check_descriptors, squared_distance, Codebook, CHUNK_ROWS};
+use super::kmeans::{check_descriptors, Codebook, CHUNK_ROWS};
+use super::nearest::{k_smallest_scan, AtomTable};
 use crate::error::{Error, Result};
 
 /// Atoms per code (paper III-D-2, footnote: "a k value of 5 works well in practice").
@@ -257,15 +258,27 @@ pub fn llc_encode(
     check_neighbours(params, codebook)?;
     let dim = codebook.dim();
     check_descriptors(descriptors, dim, "LLC")?;
-    let k_atoms = codebook.k();
+    Ok(encode_on(params, codebook, &AtomTable::new(codebook.atoms(), dim), descriptors))
+}
+
+/// [`llc_encode`] of valid descriptors, the atoms chosen with `table` (the codebook's).
+fn encode_on(
+    params: &CheckedLlcParams,
+    codebook: &Codebook,
+    table: &AtomTable,
+    descriptors: &[f32],
+) -> Vec<f32> {
+    let (dim, k_atoms, k) = (codebook.dim(), codebook.k(), params.neighbours());
     let scales = params.weighting().selection_scales(codebook.populations());
+    let chosen = table.k_smallest_keys(descriptors, &scales, k);
     let partial_sums: Vec<Vec<f64>> = descriptors
         .par_chunks(CHUNK_ROWS * dim)
-        .map(|rows| {
+        .zip(chosen.par_chunks(CHUNK_ROWS * k))
+        .map(|(rows, chosen)| {
             let mut sum = vec![0f64; k_atoms];
-            for x in rows.chunks_exact(dim) {
-                let code = code_one(params, codebook, &scales, x);
-                for (&j, &c) in code.atoms.iter().zip(&code.coefficients) {
+            for (x, atoms) in rows.chunks_exact(dim).zip(chosen.chunks_exact(k)) {
+                let coefficients = solve_coefficients(codebook, atoms, x, params.beta());
+                for (&j, &c) in atoms.iter().zip(&coefficients) {
                     sum[j] += c;
                 }
             }
@@ -280,7 +293,7 @@ pub fn llc_encode(
     }
     let norm = pooled.iter().map(|p| p * p).sum::<f64>().sqrt();
     let scale = if norm > 0.0 { 1.0 / norm } else { 0.0 };
-    Ok(pooled.iter().map(|p| (p * scale) as f32).collect())
+    pooled.iter().map(|p| (p * scale) as f32).collect()
 }
 
 fn check_neighbours(params: &CheckedLlcParams, codebook: &Codebook) -> Result<()> {
@@ -296,19 +309,8 @@ fn check_neighbours(params: &CheckedLlcParams, codebook: &Codebook) -> Result<()
 
 /// The code of one valid descriptor, given the per-atom ranking factors.
 fn code_one(params: &CheckedLlcParams, codebook: &Codebook, scales: &[f64], x: &[f32]) -> LlcCode {
-    let k = params.neighbours();
-    // The k smallest keys so far, ascending; an equal key goes after, so ties keep the
-    // lower atom index.
-    let mut chosen: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
-    for (j, &scale) in scales.iter().enumerate() {
-        let key = scale * squared_distance(codebook.atom(j), x) as f64;
-        if chosen.len() < k || key < chosen[k - 1].0 {
-            let at = chosen.partition_point(|&(other, _)| other <= key);
-            chosen.insert(at, (key, j));
-            chosen.truncate(k);
-        }
-    }
-    let atoms: Vec<usize> = chosen.iter().map(|&(_, j)| j).collect();
+    // The k smallest keys, ascending, ties to the lower atom index.
+    let atoms = k_smallest_scan(codebook.atoms(), codebook.dim(), scales, params.neighbours(), x);
     let coefficients = solve_coefficients(codebook, &atoms, x, params.beta());
     LlcCode { atoms, coefficients }
 }
@@ -383,7 +385,9 @@ fn cholesky_solve(a: &mut [f64], n: usize, mut rhs: Vec<f64>) -> Option<Vec<f64>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::encoding::kmeans::squared_distance;
     use crate::encoding::kmeans::tests::normal;
+    use crate::encoding::nearest::Screening;
     use kernels_ref::rng::SplitMix64;
 
     fn random_codebook(k: usize, dim: usize, seed: u64) -> Codebook {
@@ -563,6 +567,27 @@ mod tests {
         };
         assert_eq!(on(1), pooled);
         assert_eq!(on(2), pooled);
+    }
+
+    #[test]
+    fn screened_encoding_is_the_scanned_encoding_bit_for_bit() {
+        for (k, dim, seed) in [(64, 25, 9), (40, 208, 10), (20, 7, 11)] {
+            let codebook = random_codebook(k, dim, seed);
+            let rows = random_rows(CHUNK_ROWS + 300, dim, seed + 1);
+            let table = |screening| AtomTable::with_screening(codebook.atoms(), dim, screening);
+            for weighting in [
+                AtomWeighting::None,
+                AtomWeighting::default(),
+                AtomWeighting::AuthorsCode { sigma: AUTHORS_CODE_SIGMA },
+            ] {
+                let params = LlcParams::new().weighting(weighting).check().unwrap();
+                let screened = encode_on(&params, &codebook, &table(Screening::Always), &rows);
+                let plain = encode_on(&params, &codebook, &table(Screening::Never), &rows);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&screened), bits(&plain), "{weighting:?}, K = {k}, d = {dim}");
+                assert_eq!(llc_encode(&params, &codebook, &rows).unwrap(), plain);
+            }
+        }
     }
 
     #[test]

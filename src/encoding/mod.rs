@@ -12,6 +12,10 @@
 //!   pooling and L2 normalisation (K dims); [`bof_encode`] ([`bof`]) gives the
 //!   hard-assignment bag of features used by the FINDDD baseline.
 //!
+//! Both encoders (and k-means) find nearest atoms with [`nearest::AtomTable`]: a matrix
+//! product screens the atoms, and the exact kernel decides among the few left, so that the
+//! results are those of a scan over all atoms, bit for bit.
+//!
 //! Everything is deterministic for a given seed and independent of the number of rayon
 //! threads: parallel work is split into fixed blocks of rows and their partial sums are
 //! added in block order.
@@ -31,6 +35,7 @@
 pub mod bof;
 pub mod kmeans;
 pub mod llc;
+pub mod nearest;
 
 pub use bof::{bof_encode, bof_histogram, BofNorm};
 pub use kmeans::{
