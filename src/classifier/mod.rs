@@ -12,5 +12,7 @@ pub mod forest;
 pub mod gp;
 mod samples;
 pub mod svm;
+#[cfg(test)]
+mod test_data;
 
 pub use samples::{argmax, check_training_set, Classifier, Samples};

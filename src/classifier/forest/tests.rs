@@ -6,30 +6,7 @@ use proptest::prelude::*;
 use super::grow::{grow_trees_with, midpoint, Settings};
 use super::ranks::{Narrow, Wide};
 use super::*;
-
-/// `per_class` points around each of `centres`, uniform within `spread` of the centre.
-fn blobs(centres: &[Vec<f64>], per_class: usize, spread: f64, seed: u64) -> (Samples, Vec<usize>) {
-    let mut rng = SplitMix64::new(seed);
-    let mut rows = Vec::new();
-    let mut labels = Vec::new();
-    for (c, centre) in centres.iter().enumerate() {
-        for _ in 0..per_class {
-            rows.push(
-                centre
-                    .iter()
-                    .map(|&m| m + spread * (2.0 * rng.next_f64() - 1.0))
-                    .collect::<Vec<_>>(),
-            );
-            labels.push(c);
-        }
-    }
-    (Samples::from_rows(&rows), labels)
-}
-
-fn accuracy(forest: &RandomForest, x: &Samples, y: &[usize]) -> f64 {
-    let right = (0..x.rows()).filter(|&i| forest.predict(x.row(i)) == y[i]).count();
-    right as f64 / y.len() as f64
-}
+use crate::classifier::test_data::{accuracy, blobs};
 
 fn three_blobs(seed: u64) -> (Samples, Vec<usize>) {
     let centres =

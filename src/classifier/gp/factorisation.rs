@@ -1,6 +1,9 @@
 //! The matrices of one Newton step of R&W Algorithm 3.3 ([`Factorisation`]), in double or
 //! single precision, and the products and solves made with them.
 
+use std::cell::Cell;
+use std::thread::LocalKey;
+
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
 use faer::linalg::matmul::matmul;
@@ -22,6 +25,7 @@ pub(super) trait Precision:
     + Copy
     + Send
     + Sync
+    + 'static
     + std::ops::Mul<Output = Self>
     + std::ops::Add<Output = Self>
     + std::ops::AddAssign
@@ -31,8 +35,22 @@ pub(super) trait Precision:
     fn of(x: f64) -> Self;
     /// The value as `f64`.
     fn get(self) -> f64;
-    /// Takes the calling thread's scratch matrix of this type (`put = None`) or returns it.
-    fn scratch(put: Option<Mat<Self>>) -> Option<Mat<Self>>;
+    /// The calling thread's scratch matrix of this type.
+    fn scratch_cell() -> &'static LocalKey<Cell<Option<Mat<Self>>>>;
+
+    /// The calling thread's scratch matrix if it is `n x n`, else a new one (of zeros); give
+    /// it back with [`Precision::put_scratch`].
+    fn take_scratch(n: usize) -> Mat<Self> {
+        Self::scratch_cell()
+            .with(Cell::take)
+            .filter(|m| m.nrows() == n && m.ncols() == n)
+            .unwrap_or_else(|| Mat::zeros(n, n))
+    }
+
+    /// Keeps `m` as the calling thread's scratch matrix.
+    fn put_scratch(m: Mat<Self>) {
+        Self::scratch_cell().with(|cell| cell.set(Some(m)));
+    }
 }
 
 impl Precision for f64 {
@@ -42,14 +60,8 @@ impl Precision for f64 {
     fn get(self) -> f64 {
         self
     }
-    fn scratch(put: Option<Mat<f64>>) -> Option<Mat<f64>> {
-        SCRATCH_F64.with(|cell| match put {
-            Some(m) => {
-                cell.set(Some(m));
-                None
-            }
-            None => cell.take(),
-        })
+    fn scratch_cell() -> &'static LocalKey<Cell<Option<Mat<f64>>>> {
+        &SCRATCH_F64
     }
 }
 
@@ -60,14 +72,8 @@ impl Precision for f32 {
     fn get(self) -> f64 {
         self as f64
     }
-    fn scratch(put: Option<Mat<f32>>) -> Option<Mat<f32>> {
-        SCRATCH_F32.with(|cell| match put {
-            Some(m) => {
-                cell.set(Some(m));
-                None
-            }
-            None => cell.take(),
-        })
+    fn scratch_cell() -> &'static LocalKey<Cell<Option<Mat<f32>>>> {
+        &SCRATCH_F32
     }
 }
 
@@ -105,20 +111,18 @@ pub(super) fn cholesky_lower_in_place<T: Precision>(a: MatMut<'_, T>, par: Par) 
 }
 
 thread_local! {
-    /// A square scratch matrix per thread and precision for [`class_factor`], kept between
-    /// calls: a fresh `n x n` allocation costs page faults comparable to a tenth of the
+    /// A square scratch matrix per thread and precision for the Cholesky factorisations of
+    /// [`class_factor`] and of the mode search's jittered solve, kept between calls: a fresh `n x n` allocation costs page faults comparable to a tenth of the
     /// factorisation.
-    static SCRATCH_F64: std::cell::Cell<Option<Mat<f64>>> = const { std::cell::Cell::new(None) };
-    static SCRATCH_F32: std::cell::Cell<Option<Mat<f32>>> = const { std::cell::Cell::new(None) };
+    static SCRATCH_F64: Cell<Option<Mat<f64>>> = const { Cell::new(None) };
+    static SCRATCH_F32: Cell<Option<Mat<f32>>> = const { Cell::new(None) };
 }
 
 /// One class's part of [`factorise`]: `Y_c` and `Σ_i log L_ii` for the Cholesky factor `L`
 /// of `B_c = I + D_c^½ k D_c^½`, where `sqrt_pi` is the diagonal of `D_c^½`.
 fn class_factor<T: Precision>(k: MatRef<'_, T>, sqrt_pi: &[T], par: Par) -> Result<(Mat<T>, f64)> {
     let n = sqrt_pi.len();
-    let mut l = T::scratch(None)
-        .filter(|m| m.nrows() == n && m.ncols() == n)
-        .unwrap_or_else(|| Mat::zeros(n, n));
+    let mut l = T::take_scratch(n);
     // The lower triangle of B_c, then its Cholesky factor in place.
     for j in 0..n {
         let s_j = sqrt_pi[j];
@@ -146,7 +150,7 @@ fn class_factor<T: Precision>(k: MatRef<'_, T>, sqrt_pi: &[T], par: Par) -> Resu
             }
             (y, log_det)
         });
-    T::scratch(Some(l));
+    T::put_scratch(l);
     result
 }
 
@@ -239,30 +243,7 @@ impl<T: Precision> Factorisation<T> {
     fn times_e(&self, v: MatRef<'_, T>) -> Mat<T> {
         let n = v.nrows();
         let each = |(c, out_c): (usize, faer::ColMut<'_, T>)| {
-            let y_c = self.y[c].as_ref();
-            let mut u = Mat::<T>::zeros(n, 1);
-            triangular_matmul(
-                u.as_mut(),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                y_c,
-                BlockStructure::TriangularLower,
-                v.col(c).as_mat(),
-                BlockStructure::Rectangular,
-                T::of(1.0),
-                Par::Seq,
-            );
-            triangular_matmul(
-                out_c.as_mat_mut(),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                y_c.transpose(),
-                BlockStructure::TriangularUpper,
-                u.as_ref(),
-                BlockStructure::Rectangular,
-                T::of(1.0),
-                Par::Seq,
-            );
+            e_product(self.y[c].as_ref(), v.col(c).as_mat(), out_c.as_mat_mut(), Par::Seq);
         };
         let mut out = Mat::<T>::zeros(n, v.ncols());
         match get_global_parallelism() {
@@ -294,32 +275,43 @@ impl<T: Precision> Factorisation<T> {
 impl Factorisation<f64> {
     /// `E_c b` and `bᵀ E_c b` (per column) for class `c` and an `n x m` matrix `b`.
     pub(super) fn e_times(&self, c: usize, b: MatRef<'_, f64>, par: Par) -> (Mat<f64>, Vec<f64>) {
-        let y_c = self.y[c].as_ref();
-        let mut u = Mat::<f64>::zeros(b.nrows(), b.ncols());
-        triangular_matmul(
-            u.as_mut(),
-            BlockStructure::Rectangular,
-            Accum::Replace,
-            y_c,
-            BlockStructure::TriangularLower,
-            b,
-            BlockStructure::Rectangular,
-            1.0,
-            par,
-        );
-        let quad = (0..b.ncols()).map(|j| u.col(j).squared_norm_l2()).collect();
         let mut out = Mat::<f64>::zeros(b.nrows(), b.ncols());
-        triangular_matmul(
-            out.as_mut(),
-            BlockStructure::Rectangular,
-            Accum::Replace,
-            y_c.transpose(),
-            BlockStructure::TriangularUpper,
-            u.as_ref(),
-            BlockStructure::Rectangular,
-            1.0,
-            par,
-        );
+        let u = e_product(self.y[c].as_ref(), b, out.as_mut(), par);
+        let quad = (0..b.ncols()).map(|j| u.col(j).squared_norm_l2()).collect();
         (out, quad)
     }
+}
+
+/// `out = E_c b = Y_cᵀ (Y_c b)` for the triangular root `y_c` of `E_c` (see
+/// [`Factorisation`]); returns `Y_c b`, whose squared column norms are `bᵀ E_c b`.
+fn e_product<T: Precision>(
+    y_c: MatRef<'_, T>,
+    b: MatRef<'_, T>,
+    out: MatMut<'_, T>,
+    par: Par,
+) -> Mat<T> {
+    let mut u = Mat::<T>::zeros(b.nrows(), b.ncols());
+    triangular_matmul(
+        u.as_mut(),
+        BlockStructure::Rectangular,
+        Accum::Replace,
+        y_c,
+        BlockStructure::TriangularLower,
+        b,
+        BlockStructure::Rectangular,
+        T::of(1.0),
+        par,
+    );
+    triangular_matmul(
+        out,
+        BlockStructure::Rectangular,
+        Accum::Replace,
+        y_c.transpose(),
+        BlockStructure::TriangularUpper,
+        u.as_ref(),
+        BlockStructure::Rectangular,
+        T::of(1.0),
+        par,
+    );
+    u
 }

@@ -136,9 +136,7 @@ fn solve_jittered(k: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Option<Mat<f64>> {
     let mean_diagonal = (0..n).map(|i| k[(i, i)]).sum::<f64>() / n as f64;
     let jitter = JITTER * mean_diagonal.max(f64::MIN_POSITIVE);
     let par = get_global_parallelism();
-    let mut l = f64::scratch(None)
-        .filter(|m| m.nrows() == n && m.ncols() == n)
-        .unwrap_or_else(|| Mat::zeros(n, n));
+    let mut l = f64::take_scratch(n);
     for j in 0..n {
         let k_j = k.col(j).try_as_col_major().expect("a column-major kernel matrix").as_slice();
         let l_j = l.col_as_slice_mut(j);
@@ -151,7 +149,7 @@ fn solve_jittered(k: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Option<Mat<f64>> {
         solve_upper_triangular_in_place(l.as_ref().transpose(), x.as_mut(), par);
         x
     });
-    f64::scratch(Some(l));
+    f64::put_scratch(l);
     solved.filter(|x| x.as_ref().is_all_finite())
 }
 

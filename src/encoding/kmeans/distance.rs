@@ -3,6 +3,9 @@
 //! blocks of [`GROUP`] atoms ([`block_distances`]), with 256-bit vectors where the CPU has
 //! AVX2 (detected at run time) and a portable path otherwise.
 
+#[cfg(doc)]
+use super::groups::AtomLayout;
+
 /// Squared Euclidean distance, accumulated in 8 lanes so that it vectorises; the same
 /// function everywhere, so every caller sees the same value for the same pair.
 pub(crate) fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
@@ -38,6 +41,17 @@ pub(super) const GROUP: usize = 8;
 /// Most pairs [`pair_distances`] computes at once.
 pub(super) const PAIRS: usize = 8;
 
+/// Whether the AVX2 kernels run: the CPU has AVX2 (and, in tests, `PORTABLE_ONLY` is not set).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn avx2() -> bool {
+    #[cfg(test)]
+    if super::tests::PORTABLE_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
+        return false;
+    }
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
 /// `out[p] = squared_distance(pairs[p].0, pairs[p].1)` for up to [`PAIRS`] pairs of equal-length
 /// rows, bit for bit: the pairs go through the same operations in the same order as
 /// [`squared_distance`] (8 lane sums over the blocks of 8 values, the lanes added in order,
@@ -47,13 +61,8 @@ pub(super) fn pair_distances(pairs: &[(&[f32], &[f32])], out: &mut [f32]) {
     debug_assert!(pairs.len() <= PAIRS && out.len() >= pairs.len());
     #[cfg(target_arch = "x86_64")]
     {
-        #[cfg(test)]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2")
-            && !super::tests::PORTABLE_ONLY.load(std::sync::atomic::Ordering::Relaxed);
-        #[cfg(not(test))]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        if avx2 {
-            // SAFETY: the CPU has AVX2, as just checked.
+        if avx2() {
+            // SAFETY: the CPU has AVX2, as `avx2` checked.
             unsafe { pair_distances_avx2(pairs, out) };
             return;
         }
@@ -108,13 +117,8 @@ unsafe fn pair_distances_avx2(pairs: &[(&[f32], &[f32])], out: &mut [f32]) {
 pub(super) fn block_distances(blocks: &[f32], x: &[f32], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        #[cfg(test)]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2")
-            && !super::tests::PORTABLE_ONLY.load(std::sync::atomic::Ordering::Relaxed);
-        #[cfg(not(test))]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        if avx2 {
-            // SAFETY: the CPU has AVX2, as just checked.
+        if avx2() {
+            // SAFETY: the CPU has AVX2, as `avx2` checked.
             unsafe { block_distances_avx2(blocks, x, out) };
             return;
         }

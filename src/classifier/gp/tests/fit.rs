@@ -1,10 +1,11 @@
 //! Fitting and prediction: the mode's fixed point, the hyperparameter search, accuracy,
 //! predictive moments, serde and parameter errors.
 
-use super::{accuracy, blobs, CENTRES};
+use super::CENTRES;
 use crate::classifier::gp::{
     laplace_mode, starting_hyperparameters, GpClassifier, GpKernel, GpParams, KernelHyperparameters,
 };
+use crate::classifier::test_data::{accuracy, blobs};
 use crate::classifier::{Classifier, Samples};
 use crate::error::Error;
 

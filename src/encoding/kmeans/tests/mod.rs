@@ -91,7 +91,7 @@ fn bits(values: &[f32]) -> Vec<u32> {
     values.iter().map(|v| v.to_bits()).collect()
 }
 
-/// Makes [`block_distances`] take its portable path (which gives the same bits), so that
+/// Makes the distance kernels take their portable paths (which give the same bits), so that
 /// tests on an AVX2 machine cover it too.
 pub(crate) static PORTABLE_ONLY: std::sync::atomic::AtomicBool =
     std::sync::atomic::AtomicBool::new(false);
