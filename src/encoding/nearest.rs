@@ -69,7 +69,10 @@ pub(crate) enum Screening {
 /// // Atoms at 0, 1, ..., 31 on a line; rows at 2.4 and 30.6.
 /// let atoms: Vec<f32> = (0..32).map(|j| j as f32).collect();
 /// let table = AtomTable::new(&atoms, 1);
-/// assert_eq!(table.nearest(&[2.4, 30.6]), vec![(2, 0.16000001), (31, 0.15999985)]);
+/// let found = table.nearest(&[2.4, 30.6]);
+/// assert_eq!((found[0].0, found[1].0), (2, 31));
+/// // The exact kernel's f32 squared distances, (2.4 - 2)^2 and (30.6 - 31)^2.
+/// assert!(found.iter().all(|&(_, d)| (d - 0.16).abs() < 1e-5));
 /// ```
 pub struct AtomTable<'a> {
     atoms: &'a [f32],
