@@ -1,5 +1,5 @@
-//! Lloyd's iterations: the Yinyang-bounded assignment step ([`assign`]) and the update step
-//! ([`update_centres`]).
+//! Lloyd's iterations: the assignment step, Yinyang-bounded ([`Yinyang`], [`assign`]) or by
+//! the screened exact search ([`assign_screened`]), and the update step ([`update_centres`]).
 
 use rayon::prelude::*;
 
@@ -9,6 +9,91 @@ use super::rounding::{round_down, round_up, unrounded, RoundingBound};
 use super::CHUNK_ROWS;
 #[cfg(doc)]
 use super::{nearest_atom, squared_distance};
+use crate::encoding::nearest::AtomTable;
+
+/// The Yinyang bounds carried from one assignment step to the next.
+pub(super) struct Yinyang {
+    dim: usize,
+    grouping: CentreGroups,
+    /// Per row and centre group, a lower bound on the distance to the group (see [`Round`]).
+    bounds: Vec<f32>,
+    /// Per group, how far its centres travelled (see [`Round`]).
+    travel: Vec<f64>,
+}
+
+impl Yinyang {
+    /// The bounds for rows assigned to `centres` (`labels`, at squared distances
+    /// `distances`), from the distances between centres alone.
+    pub(super) fn new(centres: &[f32], dim: usize, labels: &[usize], distances: &[f32]) -> Self {
+        let grouping = CentreGroups::new(centres, dim);
+        let groups = grouping.members.len();
+        let mut bounds = vec![0f32; labels.len() * groups];
+        let travel = vec![0f64; groups];
+        let first_round = Round::new(centres, dim, &grouping, &travel);
+        bounds
+            .par_chunks_mut(CHUNK_ROWS * groups)
+            .zip(labels.par_chunks(CHUNK_ROWS))
+            .zip(distances.par_chunks(CHUNK_ROWS))
+            .for_each(|((bounds, labels), distances)| {
+                let rows = bounds.chunks_exact_mut(groups).zip(labels).zip(distances);
+                for ((bounds, &label), &d) in rows {
+                    first_round.initial_bounds(label, d, bounds);
+                }
+            });
+        drop(first_round);
+        Yinyang { dim, grouping, bounds, travel }
+    }
+
+    /// The assignment step to `centres`, updated from `previous` by [`update_centres`], which
+    /// moved the rows `moved` (see [`assign`]).
+    pub(super) fn assign(
+        &mut self,
+        previous: &[f32],
+        centres: &[f32],
+        moved: &[usize],
+        data: &[f32],
+        labels: &mut [usize],
+        distances: &mut [f32],
+    ) -> (usize, f64) {
+        let groups = self.grouping.members.len();
+        for &i in moved {
+            self.bounds[i * groups..(i + 1) * groups].fill(0.0); // they were for another centre
+        }
+        add_drift(previous, centres, self.dim, &self.grouping, &mut self.travel);
+        let round = Round::new(centres, self.dim, &self.grouping, &self.travel);
+        assign(data, &round, labels, distances, &mut self.bounds)
+    }
+}
+
+/// Assignment step by the screened exact search over all centres ([`AtomTable::nearest`]):
+/// the same labels, distances, changed count and inertia (summed per chunk in row order, the
+/// chunks in order) as [`assign`] and the plain assignment. Faster than the bounds for long
+/// descriptors, where the bounds prune little.
+pub(super) fn assign_screened(
+    data: &[f32],
+    centres: &[f32],
+    dim: usize,
+    labels: &mut [usize],
+    distances: &mut [f32],
+) -> (usize, f64) {
+    let nearest = AtomTable::new(centres, dim).nearest(data);
+    let per_chunk: Vec<(usize, f64)> = nearest
+        .par_chunks(CHUNK_ROWS)
+        .zip(labels.par_chunks_mut(CHUNK_ROWS))
+        .zip(distances.par_chunks_mut(CHUNK_ROWS))
+        .map(|((nearest, labels), distances)| {
+            let (mut changed, mut inertia) = (0, 0f64);
+            for ((&(j, d), label), distance) in nearest.iter().zip(labels).zip(distances) {
+                changed += usize::from(j != *label);
+                *label = j;
+                *distance = d;
+                inertia += d as f64;
+            }
+            (changed, inertia)
+        })
+        .collect();
+    per_chunk.iter().fold((0, 0.0), |(c, s), &(dc, ds)| (c + dc, s + ds))
+}
 
 /// Assignment step: nearest centre and squared distance of every row; returns how many labels
 /// changed and the inertia.

@@ -42,12 +42,10 @@ mod seeding;
 #[cfg(test)]
 pub(crate) mod tests;
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub(crate) use self::distance::{nearest_atom, squared_distance};
-use self::groups::CentreGroups;
-use self::lloyd::{add_drift, assign, update_centres, Round};
+use self::lloyd::{assign_screened, update_centres, Yinyang};
 pub use self::sample::sample_descriptors;
 use self::seeding::{seed, Seeded};
 use crate::error::{Error, Result};
@@ -56,6 +54,10 @@ use kernels_ref::rng::SplitMix64;
 
 /// Default cap on Lloyd iterations (scikit-learn's default).
 pub const DEFAULT_MAX_ITER: usize = 300;
+/// Descriptors at least this long are assigned by the screened exact search
+/// ([`crate::encoding::nearest`]) rather than with Yinyang bounds (measured: FINDDD, 208
+/// values, is several times faster so, BSP, 25 values, is not).
+const SCREENED_ASSIGNMENT_DIM: usize = 64;
 /// Default relative decrease of the inertia below which the iterations stop.
 pub const DEFAULT_TOL: f64 = 1e-4;
 /// Default seed of the k-means++ seeding.
@@ -307,37 +309,24 @@ pub fn fit_codebook(
     let Seeded { mut centres, mut labels, mut distances, chunk_sums } =
         seed(params, descriptors, dim)?;
     let mut inertia = chunk_sums.iter().fold(0.0, |s, &c| s + c);
-    let grouping = CentreGroups::new(&centres, dim);
-    let groups = grouping.members.len();
-    // Per row and centre group, a lower bound on the distance to the group (see `Round`),
-    // first from the distances between centres alone.
-    let mut bounds = vec![0f32; n * groups];
-    let mut travel = vec![0f64; groups];
-    let first_round = Round::new(&centres, dim, &grouping, &travel);
-    bounds
-        .par_chunks_mut(CHUNK_ROWS * groups)
-        .zip(labels.par_chunks(CHUNK_ROWS))
-        .zip(distances.par_chunks(CHUNK_ROWS))
-        .for_each(|((bounds, labels), distances)| {
-            for ((bounds, &label), &d) in bounds.chunks_exact_mut(groups).zip(labels).zip(distances)
-            {
-                first_round.initial_bounds(label, d, bounds);
-            }
-        });
-    drop(first_round);
+    // Long descriptors: the Yinyang bounds prune little there, and one matrix product per
+    // step screens all centres faster.
+    let mut yinyang =
+        (dim < SCREENED_ASSIGNMENT_DIM).then(|| Yinyang::new(&centres, dim, &labels, &distances));
     let mut iterations = 0;
     while iterations < params.max_iter() {
         iterations += 1;
         let (updated, moved) = update_centres(descriptors, dim, k, &mut labels, &distances);
-        for i in moved {
-            bounds[i * groups..(i + 1) * groups].fill(0.0); // they were for another centre
-        }
-        add_drift(&centres, &updated, dim, &grouping, &mut travel);
-        centres = updated;
-        let round = Round::new(&centres, dim, &grouping, &travel);
         let previous_inertia = inertia;
         let changed;
-        (changed, inertia) = assign(descriptors, &round, &mut labels, &mut distances, &mut bounds);
+        (changed, inertia) = match &mut yinyang {
+            Some(yinyang) => {
+                let (labels, distances) = (&mut labels, &mut distances);
+                yinyang.assign(&centres, &updated, &moved, descriptors, labels, distances)
+            }
+            None => assign_screened(descriptors, &updated, dim, &mut labels, &mut distances),
+        };
+        centres = updated;
         let converged = changed == 0;
         let stalled = previous_inertia - inertia <= params.tol() * previous_inertia;
         if converged || stalled {

@@ -7,7 +7,7 @@ use crate::encoding::kmeans::distance::{
     block_distances, block_distances_portable, pair_distances, squared_distance, GROUP, PAIRS,
 };
 use crate::encoding::kmeans::groups::CentreGroups;
-use crate::encoding::kmeans::lloyd::{add_drift, assign, update_centres, Round};
+use crate::encoding::kmeans::lloyd::{add_drift, assign, assign_screened, update_centres, Round};
 use crate::encoding::kmeans::screen::Projection;
 use crate::encoding::kmeans::seeding::{seed, seed_centres, Seeded};
 use crate::encoding::kmeans::{fit_codebook, KMeansParams, CHUNK_ROWS};
@@ -163,6 +163,37 @@ fn accelerated_assignment_equals_the_plain_one() {
     let mut grid = grid_rows(2000, 2, 35);
     grid.extend_from_within(..200);
     check_assignment_against_plain(&grid, 2, 9, 10);
+}
+
+/// Runs `iterations` Lloyd steps with the screened assignment, checking after each that
+/// labels, distances, the changed count and the inertia equal the plain assignment's.
+fn check_screened_assignment_against_plain(data: &[f32], dim: usize, k: usize, iterations: usize) {
+    let n = data.len() / dim;
+    let params = KMeansParams::new(k).seed(1).check().unwrap();
+    let Seeded { mut labels, mut distances, .. } = seed(&params, data, dim).unwrap();
+    let (mut plain_labels, mut plain_distances) = (labels.clone(), distances.clone());
+    for iteration in 1..iterations {
+        let (centres, _) = update_centres(data, dim, k, &mut labels, &distances);
+        plain_labels.copy_from_slice(&labels);
+        let got = assign_screened(data, &centres, dim, &mut labels, &mut distances);
+        let want = plain::assign(data, dim, &centres, &mut plain_labels, &mut plain_distances);
+        assert_eq!(got.0, want.0, "changed count, iteration {iteration}");
+        assert_eq!(got.1.to_bits(), want.1.to_bits(), "inertia, iteration {iteration}");
+        assert_eq!(labels, plain_labels, "labels, iteration {iteration}");
+        assert_eq!(bits(&distances), bits(&plain_distances), "iteration {iteration}");
+    }
+    assert_eq!(labels.len(), n);
+}
+
+#[test]
+fn screened_assignment_equals_the_plain_one() {
+    check_screened_assignment_against_plain(&sparse_histograms(1500, 36), 208, 48, 8);
+    check_screened_assignment_against_plain(&low_rank_histograms(CHUNK_ROWS + 300, 37), 208, 20, 6);
+    check_screened_assignment_against_plain(&clustered_rows(2500, 25, 38), 25, 64, 8);
+    // Ties everywhere (and duplicate rows), so that the lowest-index rule matters.
+    let mut grid = grid_rows(2000, 2, 39);
+    grid.extend_from_within(..200);
+    check_screened_assignment_against_plain(&grid, 2, 16, 8);
 }
 
 #[test]
