@@ -289,8 +289,12 @@ impl FeatureEncoder {
             wanted.then(|| fit_descriptor_codebook(frames, d, atoms, sample, seed)).transpose()
         };
         let codebook = learn(Block::Bsp, Descriptor::Bsp, settings.atoms, settings.sample)?;
-        let finddd_codebook =
-            learn(Block::Finddd, Descriptor::Finddd, settings.finddd_atoms, settings.finddd_sample)?;
+        let finddd_codebook = learn(
+            Block::Finddd,
+            Descriptor::Finddd,
+            settings.finddd_atoms,
+            settings.finddd_sample,
+        )?;
         let local = LocalCodebooks {
             bsp: codebook.as_ref().map(|cb| (cb, settings.encoding)),
             finddd: finddd_codebook.as_ref(),
