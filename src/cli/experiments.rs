@@ -1,13 +1,12 @@
 //! `clothsort experiments`: the paper's tables on a dataset, cached and resumable.
 
-use super::{jobs, load_params};
-use crate::backend::{Backend, BackendChoice};
+use super::{jobs, load_params, ComputeArgs};
+use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::error::Result;
 use crate::experiments::plan::PlanAtoms;
 use crate::experiments::{run_experiments, ExperimentSettings};
 use crate::fusion::CodebookSettings;
-use crate::io::DEFAULT_MAX_PIXELS;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -47,21 +46,12 @@ pub struct ExperimentsArgs {
     /// Random forest trees.
     #[arg(long, default_value_t = 2000)]
     pub trees: usize,
-    /// Worker threads for feature extraction (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// TOML or JSON file overriding stage parameters.
-    #[arg(long)]
-    pub params: Option<PathBuf>,
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub compute: ComputeArgs,
 }
 
 pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
-    let params = load_params(a.params.as_deref())?;
+    let params = load_params(a.compute.params.as_deref())?;
     let classifier = ClassifierSettings { c: a.c, trees: a.trees, ..ClassifierSettings::default() };
     classifier.check()?;
     let codebook = CodebookSettings {
@@ -76,8 +66,8 @@ pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
         seed: a.seed,
         classifier,
         codebook,
-        jobs: jobs(a.jobs)?,
-        max_pixels: a.max_pixels,
+        jobs: jobs(a.compute.jobs)?,
+        max_pixels: a.compute.max_pixels,
         show_progress: true,
         atoms: PlanAtoms {
             bsp: a.codebook_size,
@@ -85,7 +75,7 @@ pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
             curve: a.curve_atoms.clone(),
         },
     };
-    let backend = Backend::open(a.backend)?;
+    let backend = Backend::open(a.compute.backend)?;
     let s = run_experiments(&a.manifest, &params, &backend, &settings)?;
     let computed: usize = s.results.iter().map(|r| r.computed_repeats).sum();
     eprintln!(

@@ -1,6 +1,6 @@
 //! `eval`, `train` and `classify`: from per-frame features to categories.
 
-use super::load_params;
+use super::{load_params, ComputeArgs};
 use crate::backend::{Backend, BackendChoice};
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
@@ -68,17 +68,8 @@ pub struct LearnArgs {
     /// Folder of `extract --out` outputs to reuse (missing frames are computed and added).
     #[arg(long)]
     pub cache: Option<PathBuf>,
-    /// Worker threads for feature extraction (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// TOML or JSON file overriding stage parameters.
-    #[arg(long)]
-    pub params: Option<PathBuf>,
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub compute: ComputeArgs,
 }
 
 impl LearnArgs {
@@ -146,15 +137,15 @@ impl LearnArgs {
     /// Every manifest frame's record, from the cache (or a temporary folder) after
     /// extracting what is missing on `--backend`.
     pub fn frames(&self, manifest_path: &Path) -> Result<Vec<FrameRecord>> {
-        self.frames_on(manifest_path, &Backend::open(self.backend)?)
+        self.frames_on(manifest_path, &Backend::open(self.compute.backend)?)
     }
 
     /// [`Self::frames`], extracting on `backend`.
     pub fn frames_on(&self, manifest_path: &Path, backend: &Backend) -> Result<Vec<FrameRecord>> {
-        let params = load_params(self.params.as_deref())?;
+        let params = load_params(self.compute.params.as_deref())?;
         let manifest = Manifest::read(manifest_path)?;
         let dir = manifest_path.parent().unwrap_or(Path::new("."));
-        let jobs = super::jobs(self.jobs)?;
+        let jobs = super::jobs(self.compute.jobs)?;
         let scratch;
         let cache = match &self.cache {
             Some(c) => c.clone(),
@@ -163,7 +154,7 @@ impl LearnArgs {
                 scratch.path().to_path_buf()
             }
         };
-        load_frames(&manifest, dir, &cache, &params, backend, jobs, self.max_pixels)
+        load_frames(&manifest, dir, &cache, &params, backend, jobs, self.compute.max_pixels)
     }
 }
 
@@ -201,7 +192,7 @@ pub fn eval_command(a: &EvalArgs) -> Result<()> {
     };
     let (report, backend) = match (&a.manifest, &a.features) {
         (Some(m), _) => {
-            let backend = Backend::open(a.learn.backend)?;
+            let backend = Backend::open(a.learn.compute.backend)?;
             (evaluate_frames(&a.learn.frames_on(m, &backend)?, &settings, true)?, Some(backend))
         }
         (None, Some(t)) => (evaluate_table(&read_feature_table(t)?, &settings, true)?, None),
@@ -254,7 +245,7 @@ pub fn train_command(a: &TrainArgs) -> Result<()> {
 }
 
 pub fn train_model(frames: &[FrameRecord], a: &LearnArgs) -> Result<Model> {
-    let params = match &a.params {
+    let params = match &a.compute.params {
         Some(p) => crate::params::FeatureParams::from_file(p)?,
         None => Default::default(),
     };

@@ -90,6 +90,24 @@ pub struct InputArgs {
     pub backend: BackendChoice,
 }
 
+/// The options of the commands that extract the features of a dataset (`experiments` and the
+/// learning commands, through [`LearnArgs`]): threads, stage parameters, frame size limit and
+/// backend.
+#[derive(Args, Debug, Clone)]
+pub struct ComputeArgs {
+    /// Worker threads for feature extraction (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// TOML or JSON file overriding stage parameters.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+}
+
 #[derive(Args, Debug)]
 pub struct FeaturesArgs {
     /// Depth map: 16-bit PNG, 32-bit float or 16-bit TIFF, .npy (f32, f64, u16, i32) or PFM.
@@ -208,7 +226,7 @@ fn demo(a: &DemoArgs) -> Result<()> {
     // 2. Per-frame features.
     eprintln!("2/4 extracting features");
     let learn = LearnArgs::parse_defaults(scratch.path().join("features"));
-    let backend = Backend::open(learn.backend)?;
+    let backend = Backend::open(learn.compute.backend)?;
     let frames = learn.frames_on(&s.manifest, &backend)?;
 
     // 3. Item-level cross-validation of L-S-T-B and L-S-T with SVM RBF.
@@ -232,7 +250,7 @@ fn demo(a: &DemoArgs) -> Result<()> {
         depth_scale: 1.0,
         max_pixels: DEFAULT_MAX_PIXELS,
         params: None,
-        backend: learn.backend,
+        backend: learn.compute.backend,
     };
     let recogniser = crate::recogniser::Recogniser::new(model, backend.clone())?;
     println!("\nreal CTU frames (ASUS Xtion), classified by the synthetic-data model:");
