@@ -13,6 +13,10 @@ use kernels_ref::grid::{Grid, Mask};
 use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
+mod crest;
+#[cfg(test)]
+mod tests;
+
 /// The most folds a configuration gets (each doubles the preimages to test per point).
 const MAX_FOLDS: usize = 6;
 
@@ -352,85 +356,6 @@ impl Configuration {
         ClothHeights { origin, cell_mm, height, garment, crest }
     }
 
-    /// Cells on a wrinkle's ridge line (see [`Configuration::heights_on`]); `wrinkles` is the
-    /// summed wrinkle relief on `grid`, `fade` the relief's fade-out towards the edge.
-    fn wrinkle_crests(
-        &self,
-        item: &Item,
-        grid: CellGrid,
-        wrinkles: &Grid<f32>,
-        fade: impl Fn(usize, usize) -> f64 + Sync,
-    ) -> Mask {
-        let CellGrid { origin, cell_mm, width: w, height: h } = grid;
-        let min_height = 2.0 * item.material.thickness_mm;
-        Grid::par_from_fn(w, h, |x, y| {
-            let p = [origin[0] + x as f64 * cell_mm, origin[1] + y as f64 * cell_mm];
-            let total = f64::from(wrinkles[(x, y)]);
-            self.wrinkles.iter().any(|k| {
-                let Some((across, taper)) = k.ridge_coordinates(p) else {
-                    return false;
-                };
-                let own = k.height * taper;
-                k.height > 0.0
-                    && across.abs() <= 0.5 * k.half_width
-                    && taper >= 0.5
-                    && fade(x, y) >= 0.5
-                    && own * fade(x, y) >= min_height
-                    && total >= 0.5 * own
-            })
-        })
-    }
-
-    /// Cells on the rim of a fold edge: the top layer lies within `band_mm` of a line it
-    /// was folded across, on the upper part of the rounded edge (higher than the mean of
-    /// `height` at `band_mm` around it), not where it rolls down to what lies below.
-    fn crease_cells(&self, item: &Item, grid: CellGrid, band_mm: f64, height: &Grid<f32>) -> Mask {
-        let CellGrid { origin, cell_mm, width: w, height: h } = grid;
-        let r = ((band_mm / cell_mm).round() as isize).max(1);
-        let ring = [(r, 0), (-r, 0), (0, r), (0, -r), (r, r), (-r, -r), (r, -r), (-r, r)];
-        Grid::par_from_fn(w, h, |x, y| {
-            let (xi, yi) = (x as isize, y as isize);
-            let around: f32 = ring
-                .iter()
-                .map(|&(dx, dy)| height.get_signed(xi + dx, yi + dy).copied().unwrap_or(0.0))
-                .sum();
-            if height[(x, y)] <= around / ring.len() as f32 {
-                return false;
-            }
-            let mut stack = Vec::with_capacity(1 << self.folds.len());
-            let p = [origin[0] + x as f64 * cell_mm, origin[1] + y as f64 * cell_mm];
-            self.layers_with_bends(p, &mut stack);
-            // The last layer with cloth is the one on top.
-            stack
-                .iter()
-                .rev()
-                .find(|(q, _)| item.silhouette.layers_at(self.unplace(*q)) > 0)
-                .is_some_and(|&(_, bend)| bend <= band_mm)
-        })
-    }
-
-    /// [`Configuration::layers_above`], with each layer's distance (mm) to the nearest fold
-    /// line it lies on the way through (infinite when no fold touches it).
-    fn layers_with_bends(&self, y: [f64; 2], out: &mut Vec<([f64; 2], f64)>) {
-        fn walk(folds: &[Fold], y: [f64; 2], bend: f64, out: &mut Vec<([f64; 2], f64)>) {
-            let Some((last, rest)) = folds.split_last() else {
-                out.push((y, bend));
-                return;
-            };
-            let side = last.side(y);
-            if side > 0.0 {
-                return;
-            }
-            let bend = bend.min(-side);
-            walk(rest, y, bend, out);
-            let start = out.len();
-            walk(rest, last.reflect(y), bend, out);
-            out[start..].reverse();
-        }
-        out.clear();
-        walk(&self.folds, [y[0] - self.shift[0], y[1] - self.shift[1]], f64::INFINITY, out);
-    }
-
     fn heap_height(&self, p: [f64; 2]) -> f64 {
         self.heaps
             .iter()
@@ -477,17 +402,6 @@ impl Configuration {
 }
 
 impl Wrinkle {
-    /// Distance across the ridge line (mm) and the taper at `p`, where the wrinkle reaches.
-    fn ridge_coordinates(&self, p: [f64; 2]) -> Option<(f64, f64)> {
-        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
-        let along = dx * self.direction[0] + dy * self.direction[1];
-        if along.abs() >= self.half_length {
-            return None;
-        }
-        let across = -dx * self.direction[1] + dy * self.direction[0] - self.bend * along * along;
-        Some((across, 0.5 + 0.5 * (PI * along / self.half_length).cos()))
-    }
-
     fn height_at(&self, p: [f64; 2]) -> f64 {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
         let along = dx * self.direction[0] + dy * self.direction[1];
@@ -584,121 +498,4 @@ pub fn gaussian_blur(g: &Grid<f32>, sigma: f64) -> Grid<f32> {
         })
     };
     pass(&pass(g, 1, 0), 0, 1)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::synth::random::stream;
-
-    /// A towel lying flat, unrotated, its centre at the table's origin.
-    fn flat_towel() -> (Item, Configuration) {
-        let item = Item::draw("towel", &mut stream(4, 1, 2, 3));
-        let b = item.silhouette.bounds();
-        let mut cfg = Configuration {
-            rotation: (0.0, 1.0),
-            shift: [0.0, 0.0],
-            centre_uv: [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0],
-            folds: Vec::new(),
-            wrinkles: Vec::new(),
-            heaps: Vec::new(),
-            bounds: [0.0; 4],
-        };
-        cfg.bounds = bounds_of(&cfg.footprint_samples(&item));
-        (item, cfg)
-    }
-
-    /// Table point of cell `(x, y)`.
-    fn point(c: &ClothHeights, x: usize, y: usize) -> [f64; 2] {
-        [c.origin[0] + x as f64 * c.cell_mm, c.origin[1] + y as f64 * c.cell_mm]
-    }
-
-    #[test]
-    fn heights_keep_their_grid_and_skip_crests_unless_asked() {
-        let (item, cfg) = flat_towel();
-        let plain = cfg.heights(&item, 2.0);
-        let on = cfg.heights_on(&item, cfg.grid(&item, 2.0), true);
-        assert!(plain.crest.is_none());
-        assert_eq!((plain.origin, plain.cell_mm), (on.origin, on.cell_mm));
-        assert_eq!(plain.height, on.height);
-        assert_eq!(plain.garment, on.garment);
-        // Flat cloth without wrinkles or folds has no crest.
-        assert_eq!(on.crest.as_ref().map(|m| m.count()), Some(0));
-    }
-
-    #[test]
-    fn a_known_wrinkle_has_its_crest_on_its_ridge_line() {
-        let (item, mut cfg) = flat_towel();
-        let t = item.material.thickness_mm;
-        cfg.wrinkles.push(Wrinkle {
-            centre: [0.0, 0.0],
-            direction: [1.0, 0.0],
-            half_length: 100.0,
-            half_width: 12.0,
-            height: 10.0 * t,
-            bend: 0.0,
-        });
-        let c = cfg.heights_on(&item, cfg.grid(&item, 1.0), true);
-        let crest = c.crest.as_ref().unwrap();
-        assert!(crest.count() > 500, "{} crest cells", crest.count());
-        for y in 0..crest.height() {
-            for x in 0..crest.width() {
-                let [a, b] = point(&c, x, y);
-                // Half a half-width across the ridge, the middle half of its length.
-                let expected = b.abs() <= 6.0 && a.abs() <= 50.0;
-                let clear = (b.abs() - 6.0).abs() > 0.01 && (a.abs() - 50.0).abs() > 0.01;
-                if clear {
-                    assert_eq!(crest[(x, y)], expected, "cell at ({a:.1}, {b:.1})");
-                }
-                if crest[(x, y)] {
-                    // Higher than the cloth a half-width either side, on average.
-                    let sides = (c.height_at(a, b + 12.0) + c.height_at(a, b - 12.0)) / 2.0;
-                    assert!(c.height_at(a, b) > sides, "({a:.1}, {b:.1})");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn a_fold_creases_the_cloth_along_its_line() {
-        let (item, mut cfg) = flat_towel();
-        // Fold the right half over the left across the line a = 0.
-        cfg.folds.push(Fold { point: [0.0, 0.0], normal: [1.0, 0.0] });
-        let mut points = cfg.footprint_samples(&item);
-        for p in points.iter_mut() {
-            if cfg.folds[0].side(*p) > 0.0 {
-                *p = cfg.folds[0].reflect(*p);
-            }
-        }
-        cfg.bounds = bounds_of(&points);
-        let band = 0.5 * item.material.wrinkle_half_width_mm();
-        let c = cfg.heights_on(&item, cfg.grid(&item, 2.0), true);
-        let crest = c.crest.as_ref().unwrap();
-        let half_length = (cfg.bounds[3] - cfg.bounds[1]) / 2.0;
-        let mut inside = 0;
-        for y in 0..crest.height() {
-            let mut in_row = 0;
-            for x in 0..crest.width() {
-                let [a, b] = point(&c, x, y);
-                if crest[(x, y)] {
-                    assert!(c.garment[(x, y)] && a <= 0.0 && a >= -band, "crest at {a:.1}");
-                    // The rim: the upper part of the rounded edge (away from the corners).
-                    let stack = c.height_at(-band - 50.0, b);
-                    let away = b.abs() < half_length - 40.0;
-                    assert!(
-                        !away || c.height[(x, y)] as f64 > 0.4 * stack,
-                        "({a:.1}, {b:.1}): {} of {stack}, half length {half_length}, band {band}",
-                        c.height[(x, y)]
-                    );
-                    in_row += 1;
-                }
-            }
-            let b = point(&c, 0, y)[1];
-            if b.abs() < half_length - 40.0 {
-                assert!(in_row > 0, "no crest along the fold at b = {b:.1}");
-            }
-            inside += in_row;
-        }
-        assert!(inside > 100, "{inside} crease cells");
-    }
 }

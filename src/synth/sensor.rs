@@ -82,6 +82,12 @@ pub trait Surface: Sync {
     fn height_at(&self, a: f64, b: f64) -> f64;
     /// Whether cloth lies at table point `(a, b)`.
     fn garment_at(&self, a: f64, b: f64) -> bool;
+    /// `(slope, reach)`: the surface's slope (height per mm across the table) is at most
+    /// `slope` within `reach` mm of `(a, b)`, where the surface knows such a bound; lets
+    /// [`Hit::FirstCrossing`] take long steps where the surface is gentle.
+    fn slope_near(&self, _a: f64, _b: f64) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 impl Surface for ClothHeights {
@@ -119,10 +125,13 @@ pub enum Hit {
     /// A few fixed-point steps from the table: exact enough for one garment, whose slopes
     /// are gentle next to the rays', and what the dataset is rendered with.
     FixedPoint(usize),
-    /// The first crossing found stepping down the ray from `top_mm` above the table by
-    /// `step_mm` of depth, refined by bisection: for piles, whose cliffs where a garment
-    /// ends on another can throw a fixed-point step off the surface.
-    FirstCrossing { top_mm: f64, step_mm: f64 },
+    /// The first crossing of the ray with the surface, coming down from `top_mm` above the
+    /// table (at least the surface's highest point) in steps that cannot pass it: the gap
+    /// between ray and surface closes no faster than the surface's slope lets it
+    /// ([`Surface::slope_near`], else `max_slope`, height per mm across the table). For
+    /// piles, whose steep stacks and garment edges can throw a fixed-point step off the
+    /// surface.
+    FirstCrossing { top_mm: f64, max_slope: f64 },
 }
 
 /// [`render`] with any way to [`Hit`] the surface and any per-pixel label: `off_table`
@@ -170,14 +179,20 @@ pub fn march<S: Surface, L: Copy + Send + Sync>(
                             t = (cloth.height_at(a, b) + up_c) / up_r;
                         }
                     }
-                    Hit::FirstCrossing { top_mm, step_mm } => {
-                        // Height of the ray above the surface at depth t (the ray is at
-                        // height t * up_r - up_c above the table).
-                        let gap = |t: f64| {
+                    Hit::FirstCrossing { top_mm, max_slope } => {
+                        // Per unit of t the ray drops by |up_r| and moves `across` mm over
+                        // the table, where the surface rises by at most its slope times that.
+                        let across = (dot(ray, ray) - up_r * up_r).max(0.0).sqrt();
+                        let step = |t: f64| {
                             let (a, b) = table_xy(t);
-                            t * up_r - up_c - cloth.height_at(a, b)
+                            // The ray is t * up_r - up_c above the table.
+                            let gap = t * up_r - up_c - cloth.height_at(a, b);
+                            let (slope, reach) =
+                                cloth.slope_near(a, b).unwrap_or((max_slope, f64::INFINITY));
+                            let safe = gap / (up_r.abs() + slope * across);
+                            (gap, if across > 0.0 { safe.min(reach / across) } else { safe })
                         };
-                        t = first_crossing(gap, (top_mm + up_c) / up_r, t, step_mm);
+                        t = first_crossing(step, (top_mm + up_c) / up_r, t);
                     }
                 }
                 let (a, b) = table_xy(t);
@@ -188,30 +203,24 @@ pub fn march<S: Surface, L: Copy + Send + Sync>(
     (depth, labels)
 }
 
-/// The first `t` in `from..=to` where `gap` is no longer positive, stepping by `step` and
-/// bisecting the last step; `to` when it never is before.
-fn first_crossing(gap: impl Fn(f64) -> f64, from: f64, to: f64, step: f64) -> f64 {
-    let mut lo = from;
-    if gap(lo) <= 0.0 {
-        return lo;
-    }
-    while lo < to {
-        let hi = (lo + step).min(to);
-        if gap(hi) <= 0.0 {
-            let mut hi = hi;
-            for _ in 0..10 {
-                let mid = 0.5 * (lo + hi);
-                if gap(mid) > 0.0 {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            return hi;
+/// The first `t` in `from..=to` where the gap between ray and surface drops to about 0;
+/// `step(t)` is the gap at `t` and a step the gap cannot close in; `to` (the table) if the
+/// steps get there first.
+fn first_crossing(step: impl Fn(f64) -> (f64, f64), from: f64, to: f64) -> f64 {
+    // Well under the depth PNGs' 0.1 mm unit.
+    const CLOSE_MM: f64 = 0.01;
+    let mut t = from;
+    for _ in 0..1000 {
+        let (gap, dt) = step(t);
+        if gap <= CLOSE_MM {
+            return t;
         }
-        lo = hi;
+        t += dt;
+        if t >= to {
+            return to;
+        }
     }
-    to
+    t
 }
 
 /// What `sensor` records of the true depth `z` (mm): depth PNG units, 0 = no reading.

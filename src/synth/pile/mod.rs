@@ -156,6 +156,11 @@ impl PileGarment {
         self.cloth.garment.get(wx, wy).copied().unwrap_or(false)
     }
 
+    /// The garment's own highest point above what it lies on (mm).
+    pub fn own_height_mm(&self) -> f64 {
+        f64::from(self.cloth.height.data().iter().fold(0.0f32, |m, &h| m.max(h)))
+    }
+
     /// Footprint cells on the pile grid.
     pub fn footprint_cells(&self) -> usize {
         self.cloth.garment.count()
@@ -224,8 +229,8 @@ impl Pile {
                 // Dropped garments land within a small disc, so they pile up.
                 let (r, phi) = (0.16 * side * rng.next_f64().sqrt(), uniform(&mut rng, 0.0, TAU));
                 let at = [centre[0] + r * phi.cos(), centre[1] + r * phi.sin()];
-                // Folded about as much as a dataset frame's garment (0.6 of the view).
-                let cfg = Configuration::draw(&model, 0.55 * side, at, &mut rng);
+                // Folded as much as a dataset frame's garment (to fit 0.6 of the view).
+                let cfg = Configuration::draw(&model, 0.6 * side, at, &mut rng);
                 (class, item, model, cfg)
             })
             .collect();
@@ -345,8 +350,7 @@ impl Pile {
             self.width,
             self.height,
             &surface,
-            // Steps of half a cell (less than a cell across the table at any ray angle).
-            Hit::FirstCrossing { top_mm: surface.top_mm(), step_mm: 0.5 * self.grid.cell_mm },
+            Hit::FirstCrossing { top_mm: surface.top_mm(), max_slope: surface.max_slope() },
             (MASK_BACKGROUND, 0u8, false),
             |a, b| {
                 let (top, crest) = surface.top_at(a, b);
