@@ -28,7 +28,7 @@ use kernels_ref::plane::Intrinsics;
 use rayon::prelude::*;
 
 pub use stack::PileSurface;
-pub use write::{synthesize_piles, PileSummary};
+pub use write::{pile_json, synthesize_piles, PileSummary, PILES_COLUMNS};
 
 /// The most garments one pile holds (instance labels are 8-bit; piles stay manageable).
 pub const MAX_PILE_GARMENTS: usize = 32;
