@@ -191,7 +191,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn categories_differ_as_their_fabrics_do_while_items_overlap() {
     let p = SynthParams {
         categories: vec!["tshirt".into(), "shirt".into(), "sweater".into(), "towel".into()],
-        items_per_class: 5,
+        items_per_class: 8,
         configs_per_item: 2,
         ..SynthParams::default()
     }
@@ -200,7 +200,7 @@ fn categories_differ_as_their_fabrics_do_while_items_overlap() {
     // Per category, per item: (TSD width, texture energy) of each configuration.
     let mut stats: BTreeMap<usize, Vec<Vec<(f64, f64)>>> = BTreeMap::new();
     for class in 0..4 {
-        for item in 0..5 {
+        for item in 0..8 {
             let s = (0..2).map(|c| frame_statistics(&p, class, item, c)).collect();
             stats.entry(class).or_default().push(s);
         }
@@ -281,8 +281,9 @@ fn bad_synth_options_are_usage_errors() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// The bytes of a small dataset (both sensors, 96x64), recorded before pile scenes were
-/// added to the generator: any change to the single-garment output shows here. Values from
+/// The bytes of a small dataset (both sensors, 96x64): any change to the single-garment
+/// output shows here. Recorded before pile scenes were added, and again when wrinkles
+/// stopped stacking up over folded layers (`crumpled_garments_are_as_tall_as_cloth_on_a_table`). Values from
 /// this machine's libm; a platform whose `exp`/`sin` round differently would differ too.
 #[test]
 fn single_garment_output_is_unchanged() {
@@ -307,5 +308,5 @@ fn single_garment_output_is_unchanged() {
         listing.push_str(&format!("{path} {crc:08x}\n"));
     }
     assert_eq!(files.len(), 33, "{listing}");
-    assert_eq!(format!("{:08x}", all.finalize()), "708f1efa", "{listing}");
+    assert_eq!(format!("{:08x}", all.finalize()), "e04a8b2b", "{listing}");
 }

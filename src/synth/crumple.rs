@@ -17,8 +17,10 @@ mod crest;
 #[cfg(test)]
 mod tests;
 
-/// The most folds a configuration gets (each doubles the preimages to test per point).
-const MAX_FOLDS: usize = 6;
+/// The most folds a configuration gets (each doubles the preimages to test per point). Four
+/// folds make up to 16 layers, as tall as a towel folded for a shelf: more stack into towers
+/// nobody drops on a table, so a garment still too big stays partly spread instead.
+const MAX_FOLDS: usize = 4;
 
 /// Folding across a line: points with `(y - point) . normal > 0` land mirrored on the other
 /// side, on top of the cloth already there.
@@ -208,6 +210,10 @@ impl Configuration {
         let s = m.wrinkle_half_width_mm();
         // Crumpling intensity of this configuration: how densely and how high it wrinkles.
         let crumple = uniform(rng, 0.6, 1.4);
+        // Wrinkles lie on the cloth people see, so they are spread over the folded footprint,
+        // once per table cell: drawn per flat-garment point they would pile up where folds
+        // stack layers, and their heights add to towers half a metre tall.
+        let points = &footprint_cells(points, 15.0);
         let area = points.len() as f64 * 15.0 * 15.0;
         let spacing = 8.0 * s;
         let count = ((crumple * area / (spacing * spacing)) as usize).clamp(6, 120);
@@ -221,7 +227,8 @@ impl Configuration {
                 direction: [phi.cos(), phi.sin()],
                 half_length: half_width * uniform(rng, 5.0, 12.0),
                 half_width,
-                height: sign * half_width * crumple * uniform(rng, 0.8, 1.6),
+                // Cloth wrinkles are about as tall as half wide; taller ones fall over.
+                height: sign * half_width * crumple * uniform(rng, 0.5, 1.1),
                 bend: uniform(rng, -1.0, 1.0) / (half_width * 12.0),
             });
         }
@@ -415,6 +422,13 @@ impl Wrinkle {
         let taper = 0.5 + 0.5 * (PI * along / self.half_length).cos();
         self.height * taper * (-across * across / (2.0 * self.half_width.powi(2))).exp()
     }
+}
+
+/// One point per `cell_mm` table cell that `points` reach (the first that falls in it).
+fn footprint_cells(points: &[[f64; 2]], cell_mm: f64) -> Vec<[f64; 2]> {
+    let mut seen = std::collections::HashSet::new();
+    let cell = |v: f64| (v / cell_mm).floor() as i64;
+    points.iter().copied().filter(|p| seen.insert((cell(p[0]), cell(p[1])))).collect()
 }
 
 /// The fold line through the points' centroid (moved by `offset` of the half-extent along

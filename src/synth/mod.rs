@@ -138,12 +138,16 @@ pub fn draw_item(seed: u64, category: &str, item: usize) -> Item {
     Item::draw(category, &mut stream(seed, 1, item_key(category, fallback, item), 0))
 }
 
-/// Generates configuration `config` of item `item` of category number `class`.
-pub fn synth_frame(p: &CheckedSynthParams, class: usize, item: usize, config: usize) -> SynthFrame {
-    let p = p.get();
-    let category = &p.categories[class];
-    let item_key = item_key(category, class, item);
-    let it = Item::draw(category, &mut stream(p.seed, 1, item_key, 0));
+/// The cloth of configuration `config` of item `item` of category number `class`, before
+/// any camera sees it: the scene, the camera and the garment's height field.
+pub(crate) fn frame_cloth(
+    p: &SynthParams,
+    class: usize,
+    item: usize,
+    config: usize,
+) -> (Scene, Intrinsics, crumple::ClothHeights) {
+    let item_key = item_key(&p.categories[class], class, item);
+    let it = Item::draw(&p.categories[class], &mut stream(p.seed, 1, item_key, 0));
     let mut rng = stream(p.seed, 2, item_key, config as u64);
     let scene = Scene::draw(&mut rng);
     let cam = Intrinsics::default_for(p.width, p.height);
@@ -152,7 +156,16 @@ pub fn synth_frame(p: &CheckedSynthParams, class: usize, item: usize, config: us
     let cfg = Configuration::draw(&it, 0.6 * view[0].min(view[1]), shift, &mut rng);
     // Cells as large as a pixel's footprint at the table's centre.
     let cloth = cfg.heights(&it, scene.distance_mm / cam.fx);
+    (scene, cam, cloth)
+}
+
+/// Generates configuration `config` of item `item` of category number `class`.
+pub fn synth_frame(p: &CheckedSynthParams, class: usize, item: usize, config: usize) -> SynthFrame {
+    let p = p.get();
+    let category = &p.categories[class];
+    let (scene, cam, cloth) = frame_cloth(p, class, item, config);
     let (z, mask) = render(&scene, &cam, p.width, p.height, &cloth);
+    let item_key = item_key(category, class, item);
     let depth = p
         .sensors
         .iter()
@@ -233,3 +246,6 @@ fn write_frame(out: &Path, f: &SynthFrame) -> Result<Vec<ManifestFrame>> {
     }
     Ok(rows)
 }
+
+#[cfg(test)]
+mod tests;
