@@ -144,6 +144,11 @@ fn code_keys(row: &RowSettings) -> Vec<(Block, CodeKey)> {
 /// Evaluates every `rows[i]` on the repeats `todo[i]` lists, calling `done(i, r, outcome)` as
 /// each repeat finishes (so that a caller can keep it), with codebooks and codes learned once
 /// per split for all rows. `bar` advances by one per (row, fold).
+///
+/// The splits run as a pipeline: the next split's codebooks are learned while the rows of
+/// this one fit their classifiers. k-means is only partly parallel and the slowest row
+/// leaves the other cores idle at the end of each split; the two halves fill each other's
+/// gaps. Every split keeps its own seed, so results do not depend on this schedule.
 pub fn evaluate_rows(
     frames: &[FrameRecord],
     rows: &[RowSettings],
@@ -161,78 +166,114 @@ pub fn evaluate_rows(
     let (labels, y) = label_indices(frames.iter().map(|f| f.category.as_str()));
     let items: Vec<String> = frames.iter().map(|f| f.item.clone()).collect();
     let repeats: BTreeSet<usize> = todo.iter().flatten().copied().collect();
-    for r in repeats {
+    // Every split to run, in order, with the rows it serves.
+    let mut splits = Vec::new();
+    for &r in &repeats {
         let active: Vec<usize> = (0..rows.len()).filter(|&i| todo[i].contains(&r)).collect();
         let fold_of = folds.of_frames(frames, r);
-        let mut outcomes: Vec<RepeatOutcome> = active
-            .iter()
-            .map(|_| RepeatOutcome {
-                labels: labels.clone(),
-                folds_fingerprint: folds.fingerprint(r),
-                dims: 0,
-                splits: Vec::new(),
-            })
-            .collect();
         for k in 0..folds.folds {
             let (train, test) = split(&fold_of, k, Some(&items));
             if train.is_empty() || test.is_empty() {
                 return Err(Error::input(format!("fold {k} leaves no training or no test frame")));
             }
             let seed = split_seed(folds.seed, r, Some(k));
-            let wanted = active.iter().map(|&i| &rows[i]);
-            let codes = split_codes(frames, &train, wanted, seed, &mut timings)?;
-            let results: Vec<Result<RowSplit>> = active
-                .par_iter()
-                .map(|&i| {
-                    let start = Instant::now();
-                    let row = &rows[i];
-                    let keys = code_keys(row);
-                    let code = |f: usize, block: Block| {
-                        keys.iter().find(|(b, _)| *b == block).map(|(_, key)| &codes[key][f][..])
-                    };
-                    let fused = |rows_of: &[usize]| {
-                        let v: Vec<Vec<f64>> = rows_of
-                            .iter()
-                            .map(|&f| {
-                                let local = LocalCodes {
-                                    bsp: code(f, Block::Bsp),
-                                    finddd: code(f, Block::Finddd),
-                                };
-                                fuse(&row.blocks, &frames[f], &local)
-                            })
-                            .collect();
-                        crate::classifier::Samples::from_rows(&v)
-                    };
-                    let (raw_train, raw_test) = (fused(&train), fused(&test));
-                    let scaler = MinMaxScaler::fit(&raw_train)?;
-                    let (x_train, x_test) =
-                        (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
-                    let predicted = run_split(
-                        &row.classifier,
-                        seed,
-                        (&x_train, &train),
-                        &x_test,
-                        &y,
-                        labels.len(),
-                    )?;
-                    let truth = test.iter().map(|&f| y[f]).collect();
-                    Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
-                })
-                .collect();
-            for ((outcome, result), &i) in outcomes.iter_mut().zip(results).zip(&active) {
-                let (dims, truth, predicted, seconds) = result?;
-                let kind = rows[i].classifier.kind.name().to_string();
-                *timings.classifiers.entry(kind).or_default() += seconds;
-                outcome.dims = dims;
-                outcome.splits.push((truth, predicted));
-            }
-            bar.inc(active.len() as u64);
+            splits.push(Split { repeat: r, fold: k, train, test, seed, active: active.clone() });
         }
-        for (&i, outcome) in active.iter().zip(outcomes) {
-            done(i, r, outcome)?;
+    }
+    let codes_of = |s: &Split, timings: &mut EvalTimings| {
+        split_codes(frames, &s.train, s.active.iter().map(|&i| &rows[i]), s.seed, timings)
+    };
+    let mut outcomes: BTreeMap<usize, Vec<RepeatOutcome>> = BTreeMap::new();
+    let mut codes = match splits.first() {
+        Some(first) => Some(codes_of(first, &mut timings)?),
+        None => None,
+    };
+    for (n, s) in splits.iter().enumerate() {
+        let current = codes.take().expect("every split's codes are ready before it runs");
+        let mut ahead = EvalTimings::default();
+        let (results, next) = rayon::join(
+            || run_rows(frames, rows, &y, labels.len(), s, &current),
+            || splits.get(n + 1).map(|next| codes_of(next, &mut ahead)),
+        );
+        timings.add(&ahead);
+        codes = next.transpose()?;
+        let outcome = outcomes.entry(s.repeat).or_insert_with(|| {
+            s.active
+                .iter()
+                .map(|_| RepeatOutcome {
+                    labels: labels.clone(),
+                    folds_fingerprint: folds.fingerprint(s.repeat),
+                    dims: 0,
+                    splits: Vec::new(),
+                })
+                .collect()
+        });
+        for ((outcome, result), &i) in outcome.iter_mut().zip(results).zip(&s.active) {
+            let (dims, truth, predicted, seconds) = result?;
+            let kind = rows[i].classifier.kind.name().to_string();
+            *timings.classifiers.entry(kind).or_default() += seconds;
+            outcome.dims = dims;
+            outcome.splits.push((truth, predicted));
+        }
+        bar.inc(s.active.len() as u64);
+        if s.fold + 1 == folds.folds {
+            let finished = outcomes.remove(&s.repeat).unwrap_or_default();
+            for (&i, outcome) in s.active.iter().zip(finished) {
+                done(i, s.repeat, outcome)?;
+            }
         }
     }
     Ok(timings)
+}
+
+/// One (repeat, fold) split: its frames, seed, and the rows that still need it.
+struct Split {
+    repeat: usize,
+    fold: usize,
+    train: Vec<usize>,
+    test: Vec<usize>,
+    seed: u64,
+    active: Vec<usize>,
+}
+
+/// The active rows of split `s`, side by side, on the split's `codes`.
+fn run_rows(
+    frames: &[FrameRecord],
+    rows: &[RowSettings],
+    y: &[usize],
+    classes: usize,
+    s: &Split,
+    codes: &BTreeMap<CodeKey, Vec<Vec<f32>>>,
+) -> Vec<Result<RowSplit>> {
+    s.active
+        .par_iter()
+        .map(|&i| {
+            let start = Instant::now();
+            let row = &rows[i];
+            let keys = code_keys(row);
+            let code = |f: usize, block: Block| {
+                keys.iter().find(|(b, _)| *b == block).map(|(_, key)| &codes[key][f][..])
+            };
+            let fused = |rows_of: &[usize]| {
+                let v: Vec<Vec<f64>> = rows_of
+                    .iter()
+                    .map(|&f| {
+                        let local =
+                            LocalCodes { bsp: code(f, Block::Bsp), finddd: code(f, Block::Finddd) };
+                        fuse(&row.blocks, &frames[f], &local)
+                    })
+                    .collect();
+                crate::classifier::Samples::from_rows(&v)
+            };
+            let (raw_train, raw_test) = (fused(&s.train), fused(&s.test));
+            let scaler = MinMaxScaler::fit(&raw_train)?;
+            let (x_train, x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
+            let predicted =
+                run_split(&row.classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
+            let truth = s.test.iter().map(|&f| y[f]).collect();
+            Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
+        })
+        .collect()
 }
 
 /// Every code the rows need for one split, for every frame: codebooks learned on the
