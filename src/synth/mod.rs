@@ -84,22 +84,28 @@ impl SynthParams {
         if self.configs_per_item == 0 {
             return Err(Error::parameter("--configs-per-item must be at least 1"));
         }
-        for (name, v) in [("--width", self.width), ("--height", self.height)] {
-            if !(64..=MAX_SIDE).contains(&v) {
-                return Err(Error::parameter(format!("{name} {v} must be in 64..={MAX_SIDE}")));
-            }
-        }
-        if let Some(c) = self.categories.iter().find(|c| !CATEGORIES.contains(&c.as_str())) {
-            return Err(Error::parameter(format!(
-                "unknown category `{c}` (the generator knows {})",
-                CATEGORIES.join(", ")
-            )));
-        }
+        check_frames(self.width, self.height, &self.categories)?;
         if self.sensors.is_empty() || self.categories.len() < 2 {
             return Err(Error::parameter("need at least one sensor and two categories"));
         }
         Ok(CheckedSynthParams(self))
     }
+}
+
+/// The checks single-garment and pile scenes share: frame size and known categories.
+pub(crate) fn check_frames(width: usize, height: usize, categories: &[String]) -> Result<()> {
+    for (name, v) in [("--width", width), ("--height", height)] {
+        if !(64..=MAX_SIDE).contains(&v) {
+            return Err(Error::parameter(format!("{name} {v} must be in 64..={MAX_SIDE}")));
+        }
+    }
+    if let Some(c) = categories.iter().find(|c| !CATEGORIES.contains(&c.as_str())) {
+        return Err(Error::parameter(format!(
+            "unknown category `{c}` (the generator knows {})",
+            CATEGORIES.join(", ")
+        )));
+    }
+    Ok(())
 }
 
 impl CheckedSynthParams {

@@ -87,17 +87,7 @@ impl PileParams {
         if self.piles == 0 {
             return Err(Error::parameter("--piles must be at least 1"));
         }
-        for (name, v) in [("--width", self.width), ("--height", self.height)] {
-            if !(64..=MAX_SIDE).contains(&v) {
-                return Err(Error::parameter(format!("{name} {v} must be in 64..={MAX_SIDE}")));
-            }
-        }
-        if let Some(c) = self.categories.iter().find(|c| !CATEGORIES.contains(&c.as_str())) {
-            return Err(Error::parameter(format!(
-                "unknown category `{c}` (the generator knows {})",
-                CATEGORIES.join(", ")
-            )));
-        }
+        super::check_frames(self.width, self.height, &self.categories)?;
         if self.sensors.is_empty() || self.categories.is_empty() {
             return Err(Error::parameter("need at least one sensor and one category"));
         }
