@@ -17,6 +17,8 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// One evaluation: which blocks, how their codebooks are learned, which classifier.
@@ -141,23 +143,26 @@ fn code_keys(row: &RowSettings) -> Vec<(Block, CodeKey)> {
     keys
 }
 
+/// How many splits' codes may be held at once (one split's codes, for the whole plan's
+/// rows, take about 12 MB per thousand frames).
+const SPLITS_AHEAD: usize = 3;
+
 /// Evaluates every `rows[i]` on the repeats `todo[i]` lists, calling `done(i, r, outcome)` as
 /// each repeat finishes (so that a caller can keep it), with codebooks and codes learned once
 /// per split for all rows. `bar` advances by one per (row, fold).
 ///
-/// The splits run as a pipeline: the next split's codebooks are learned while the rows of
-/// this one fit their classifiers. k-means is only partly parallel and the slowest row
-/// leaves the other cores idle at the end of each split; the two halves fill each other's
-/// gaps. Every split keeps its own seed, so results do not depend on this schedule.
+/// Every (split, row) fit is a task of its own, started as soon as its split's codes are
+/// ready, while the next splits' codebooks are learned: k-means is only partly parallel and a
+/// split's slowest rows would leave cores idle, so the work of up to [`SPLITS_AHEAD`] splits
+/// overlaps. Every split keeps its own seed, so results do not depend on this schedule.
 pub fn evaluate_rows(
     frames: &[FrameRecord],
     rows: &[RowSettings],
     folds: &SharedFolds,
     todo: &[BTreeSet<usize>],
     bar: &ProgressBar,
-    mut done: impl FnMut(usize, usize, RepeatOutcome) -> Result<()>,
+    mut done: impl FnMut(usize, usize, RepeatOutcome) -> Result<()> + Send,
 ) -> Result<EvalTimings> {
-    let mut timings = EvalTimings::default();
     assert_eq!(rows.len(), todo.len(), "one repeat list per row");
     for row in rows {
         row.classifier.check()?;
@@ -166,7 +171,7 @@ pub fn evaluate_rows(
     let (labels, y) = label_indices(frames.iter().map(|f| f.category.as_str()));
     let items: Vec<String> = frames.iter().map(|f| f.item.clone()).collect();
     let repeats: BTreeSet<usize> = todo.iter().flatten().copied().collect();
-    // Every split to run, in order, with the rows it serves.
+    // Every split to run, in order (a repeat's folds one after another), with its rows.
     let mut splits = Vec::new();
     for &r in &repeats {
         let active: Vec<usize> = (0..rows.len()).filter(|&i| todo[i].contains(&r)).collect();
@@ -177,103 +182,148 @@ pub fn evaluate_rows(
                 return Err(Error::input(format!("fold {k} leaves no training or no test frame")));
             }
             let seed = split_seed(folds.seed, r, Some(k));
-            splits.push(Split { repeat: r, fold: k, train, test, seed, active: active.clone() });
+            splits.push(Split { repeat: r, train, test, seed, active: active.clone() });
         }
     }
-    let codes_of = |s: &Split, timings: &mut EvalTimings| {
-        split_codes(frames, &s.train, s.active.iter().map(|&i| &rows[i]), s.seed, timings)
-    };
-    let mut outcomes: BTreeMap<usize, Vec<RepeatOutcome>> = BTreeMap::new();
-    let mut codes = match splits.first() {
-        Some(first) => Some(codes_of(first, &mut timings)?),
-        None => None,
-    };
-    for (n, s) in splits.iter().enumerate() {
-        let current = codes.take().expect("every split's codes are ready before it runs");
-        let mut ahead = EvalTimings::default();
-        let (results, next) = rayon::join(
-            || run_rows(frames, rows, &y, labels.len(), s, &current),
-            || splits.get(n + 1).map(|next| codes_of(next, &mut ahead)),
-        );
-        timings.add(&ahead);
-        codes = next.transpose()?;
-        let outcome = outcomes.entry(s.repeat).or_insert_with(|| {
-            s.active
+    let fits: Vec<Mutex<Vec<Option<Result<RowSplit>>>>> =
+        splits.iter().map(|s| Mutex::new(s.active.iter().map(|_| None).collect())).collect();
+    let left: Vec<AtomicUsize> = splits.iter().map(|s| AtomicUsize::new(s.active.len())).collect();
+    let timings = Mutex::new(EvalTimings::default());
+    let classes = labels.len();
+    let mut repeats_done = Finished { next: 0, labels: &labels, folds };
+    rayon::scope(|scope| -> Result<()> {
+        for (n, s) in splits.iter().enumerate() {
+            if n >= SPLITS_AHEAD {
+                wait_until(|| left[n - SPLITS_AHEAD].load(Ordering::Acquire) == 0);
+            }
+            repeats_done.collect(&splits, &fits, &left, rows, &timings, &mut done)?;
+            let mut spent = EvalTimings::default();
+            let active = s.active.iter().map(|&i| &rows[i]);
+            let codes = Arc::new(split_codes(frames, &s.train, active, s.seed, &mut spent)?);
+            lock(&timings).add(&spent);
+            for (slot, &i) in s.active.iter().enumerate() {
+                let (codes, y, fits, left) = (Arc::clone(&codes), &y, &fits[n], &left[n]);
+                scope.spawn(move |_| {
+                    let fit = run_row(frames, &rows[i], y, classes, s, &codes);
+                    lock(fits)[slot] = Some(fit);
+                    left.fetch_sub(1, Ordering::Release);
+                    bar.inc(1);
+                });
+            }
+        }
+        Ok(())
+    })?;
+    repeats_done.collect(&splits, &fits, &left, rows, &timings, &mut done)?;
+    Ok(timings.into_inner().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// Locks `m`, also after a panic elsewhere (the data are plain results).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs other tasks of the pool (or naps) until `ready()`.
+fn wait_until(ready: impl Fn() -> bool) {
+    while !ready() {
+        if !matches!(rayon::yield_now(), Some(rayon::Yield::Executed)) {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+}
+
+/// Hands finished repeats to the caller, in order.
+struct Finished<'a> {
+    /// First split not handed over yet.
+    next: usize,
+    labels: &'a [String],
+    folds: &'a SharedFolds,
+}
+
+impl Finished<'_> {
+    /// Every repeat whose splits have all finished, from the first not yet handed over.
+    fn collect(
+        &mut self,
+        splits: &[Split],
+        fits: &[Mutex<Vec<Option<Result<RowSplit>>>>],
+        left: &[AtomicUsize],
+        rows: &[RowSettings],
+        timings: &Mutex<EvalTimings>,
+        done: &mut impl FnMut(usize, usize, RepeatOutcome) -> Result<()>,
+    ) -> Result<()> {
+        let k = self.folds.folds;
+        while self.next + k <= splits.len()
+            && left[self.next..self.next + k].iter().all(|l| l.load(Ordering::Acquire) == 0)
+        {
+            let first = &splits[self.next];
+            let mut outcomes: Vec<RepeatOutcome> = first
+                .active
                 .iter()
                 .map(|_| RepeatOutcome {
-                    labels: labels.clone(),
-                    folds_fingerprint: folds.fingerprint(s.repeat),
+                    labels: self.labels.to_vec(),
+                    folds_fingerprint: self.folds.fingerprint(first.repeat),
                     dims: 0,
                     splits: Vec::new(),
                 })
-                .collect()
-        });
-        for ((outcome, result), &i) in outcome.iter_mut().zip(results).zip(&s.active) {
-            let (dims, truth, predicted, seconds) = result?;
-            let kind = rows[i].classifier.kind.name().to_string();
-            *timings.classifiers.entry(kind).or_default() += seconds;
-            outcome.dims = dims;
-            outcome.splits.push((truth, predicted));
-        }
-        bar.inc(s.active.len() as u64);
-        if s.fold + 1 == folds.folds {
-            let finished = outcomes.remove(&s.repeat).unwrap_or_default();
-            for (&i, outcome) in s.active.iter().zip(finished) {
-                done(i, s.repeat, outcome)?;
+                .collect();
+            for n in self.next..self.next + k {
+                let results = std::mem::take(&mut *lock(&fits[n]));
+                for ((outcome, fit), &i) in outcomes.iter_mut().zip(results).zip(&first.active) {
+                    let (dims, truth, predicted, seconds) =
+                        fit.expect("a finished split has every row's fit")?;
+                    let kind = rows[i].classifier.kind.name().to_string();
+                    *lock(timings).classifiers.entry(kind).or_default() += seconds;
+                    outcome.dims = dims;
+                    outcome.splits.push((truth, predicted));
+                }
             }
+            for (&i, outcome) in first.active.iter().zip(outcomes) {
+                done(i, first.repeat, outcome)?;
+            }
+            self.next += k;
         }
+        Ok(())
     }
-    Ok(timings)
 }
 
 /// One (repeat, fold) split: its frames, seed, and the rows that still need it.
 struct Split {
     repeat: usize,
-    fold: usize,
     train: Vec<usize>,
     test: Vec<usize>,
     seed: u64,
     active: Vec<usize>,
 }
 
-/// The active rows of split `s`, side by side, on the split's `codes`.
-fn run_rows(
+/// `row` on split `s`, on the split's `codes`.
+fn run_row(
     frames: &[FrameRecord],
-    rows: &[RowSettings],
+    row: &RowSettings,
     y: &[usize],
     classes: usize,
     s: &Split,
     codes: &BTreeMap<CodeKey, Vec<Vec<f32>>>,
-) -> Vec<Result<RowSplit>> {
-    s.active
-        .par_iter()
-        .map(|&i| {
-            let start = Instant::now();
-            let row = &rows[i];
-            let keys = code_keys(row);
-            let code = |f: usize, block: Block| {
-                keys.iter().find(|(b, _)| *b == block).map(|(_, key)| &codes[key][f][..])
-            };
-            let fused = |rows_of: &[usize]| {
-                let v: Vec<Vec<f64>> = rows_of
-                    .iter()
-                    .map(|&f| {
-                        let local =
-                            LocalCodes { bsp: code(f, Block::Bsp), finddd: code(f, Block::Finddd) };
-                        fuse(&row.blocks, &frames[f], &local)
-                    })
-                    .collect();
-                crate::classifier::Samples::from_rows(&v)
-            };
-            let (raw_train, raw_test) = (fused(&s.train), fused(&s.test));
-            let scaler = MinMaxScaler::fit(&raw_train)?;
-            let (x_train, x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
-            let predicted =
-                run_split(&row.classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
-            let truth = s.test.iter().map(|&f| y[f]).collect();
-            Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
-        })
-        .collect()
+) -> Result<RowSplit> {
+    let start = Instant::now();
+    let keys = code_keys(row);
+    let code = |f: usize, block: Block| {
+        keys.iter().find(|(b, _)| *b == block).map(|(_, key)| &codes[key][f][..])
+    };
+    let fused = |rows_of: &[usize]| {
+        let v: Vec<Vec<f64>> = rows_of
+            .iter()
+            .map(|&f| {
+                let local = LocalCodes { bsp: code(f, Block::Bsp), finddd: code(f, Block::Finddd) };
+                fuse(&row.blocks, &frames[f], &local)
+            })
+            .collect();
+        crate::classifier::Samples::from_rows(&v)
+    };
+    let (raw_train, raw_test) = (fused(&s.train), fused(&s.test));
+    let scaler = MinMaxScaler::fit(&raw_train)?;
+    let (x_train, x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
+    let predicted = run_split(&row.classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
+    let truth = s.test.iter().map(|&f| y[f]).collect();
+    Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
 }
 
 /// Every code the rows need for one split, for every frame: codebooks learned on the

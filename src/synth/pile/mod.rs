@@ -20,7 +20,7 @@ use super::crumple::{CellGrid, ClothHeights, Configuration};
 use super::garment::{Item, CATEGORIES};
 use super::random::{stream, uniform, Rng};
 use super::sensor::{march, measure, Hit, Scene};
-use super::{draw_item, item_id, Sensor, MAX_SIDE};
+use super::{draw_item, item_id, Sensor};
 use crate::error::{Error, Result};
 use crate::io::{MASK_BACKGROUND, MASK_GARMENT, MASK_TABLE};
 use kernels_ref::grid::{Grid, Mask};
