@@ -67,10 +67,15 @@ impl ProblemRows<'_> {
     /// libsvm `kernel_linear` / `kernel_rbf` between positions `i` and `j`.
     fn kernel(&self, i: usize, j: usize) -> f64 {
         let (a, b) = (self.data.row(self.rows[i]), self.data.row(self.rows[j]));
+        self.kernel_from_dot(i, j, dot(a, b))
+    }
+
+    /// The kernel between positions `i` and `j` from their dot product.
+    fn kernel_from_dot(&self, i: usize, j: usize, dot: f64) -> f64 {
         match self.kernel {
-            KernelFn::Linear => dot(a, b),
+            KernelFn::Linear => dot,
             KernelFn::Rbf { gamma } => {
-                (-gamma * (self.x_square[i] + self.x_square[j] - 2.0 * dot(a, b))).exp()
+                (-gamma * (self.x_square[i] + self.x_square[j] - 2.0 * dot)).exp()
             }
         }
     }
@@ -79,7 +84,39 @@ impl ProblemRows<'_> {
     fn q(&self, i: usize, j: usize) -> f32 {
         (f64::from(self.y[i] * self.y[j]) * self.kernel(i, j)) as f32
     }
+
+    /// `out[j - from] = q(i, j)` for `j` in `from..from + out.len()`, bit for bit: each dot
+    /// product is still summed in order, but [`COLUMN_DOTS`] of them at once. One dot is a
+    /// chain of dependent additions, as long as the features; several chains side by side
+    /// keep the adder busy (about 4x faster on 539 features).
+    fn q_column(&self, i: usize, from: usize, out: &mut [f32]) {
+        let a = self.data.row(self.rows[i]);
+        let mut blocks = out.chunks_exact_mut(COLUMN_DOTS);
+        let mut j = from;
+        for block in &mut blocks {
+            let b: [&[f64]; COLUMN_DOTS] =
+                std::array::from_fn(|t| &self.data.row(self.rows[j + t])[..a.len()]);
+            let mut sums = [0.0f64; COLUMN_DOTS];
+            for (k, &x) in a.iter().enumerate() {
+                for (sum, b) in sums.iter_mut().zip(&b) {
+                    *sum += x * b[k];
+                }
+            }
+            for (t, (entry, &dot)) in block.iter_mut().zip(&sums).enumerate() {
+                let k = self.kernel_from_dot(i, j + t, dot);
+                *entry = (f64::from(self.y[i] * self.y[j + t]) * k) as f32;
+            }
+            j += COLUMN_DOTS;
+        }
+        for entry in blocks.into_remainder() {
+            *entry = self.q(i, j);
+            j += 1;
+        }
+    }
 }
+
+/// Dot products [`ProblemRows::q_column`] computes side by side.
+const COLUMN_DOTS: usize = 8;
 
 /// libsvm `SVC_Q`: the matrix `Q = (y_i y_j K(x_i, x_j))` of one binary C-SVC problem, handed
 /// out column by column through an LRU cache.
@@ -120,9 +157,7 @@ impl<'a> SvcQ<'a> {
         let start = self.cache.request(i, len);
         if start < len {
             let column = self.cache.column_mut(i);
-            for (j, entry) in column.iter_mut().enumerate().take(len).skip(start) {
-                *entry = self.rows.q(i, j);
-            }
+            self.rows.q_column(i, start, &mut column[start..len]);
         }
     }
 
@@ -173,6 +208,28 @@ mod tests {
         let direct = kernel.eval(data.row(0), data.row(1));
         assert!((f64::from(c0[1]) + direct).abs() < 1e-7, "y_0 y_1 = -1");
         assert_eq!(q.diagonal(), &[1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn columns_are_bit_for_bit_the_single_entries() {
+        // 21 positions: two blocks of eight dots and a remainder, from any start.
+        let rows: Vec<Vec<f64>> = (0..21)
+            .map(|r| (0..37).map(|k| ((r * 37 + k) as f64 * 0.7548).sin() / 3.0).collect())
+            .collect();
+        let data = Samples::from_rows(&rows);
+        for kernel in [KernelFn::Linear, KernelFn::Rbf { gamma: 0.37 }] {
+            let y = (0..21).map(|r| if r % 3 == 0 { -1 } else { 1 }).collect();
+            let q = SvcQ::new(&data, (0..21).rev().collect(), y, kernel, 1 << 20);
+            for i in [0, 5, 20] {
+                for from in [0, 3, 13, 21] {
+                    let mut out = vec![0f32; 21 - from];
+                    q.rows.q_column(i, from, &mut out);
+                    for (t, &v) in out.iter().enumerate() {
+                        assert_eq!(v.to_bits(), q.rows.q(i, from + t).to_bits(), "{i} {from} {t}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
