@@ -111,4 +111,3 @@ fn a_fold_creases_the_cloth_along_its_line() {
     }
     assert!(inside > 100, "{inside} crease cells");
 }
-
