@@ -57,21 +57,11 @@ pub struct ExtractArgs {
     /// Output folder: frames/<key>.json, frames/<key>.bsp.npy and index.csv.
     #[arg(long)]
     pub out: PathBuf,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
+    #[command(flatten)]
+    pub compute: ComputeArgs,
     /// Do only frames k with k % N == I (e.g. a job array's index): I/N.
     #[arg(long, default_value = "0/1")]
     pub shard: Shard,
-    /// TOML or JSON file overriding stage parameters.
-    #[arg(long)]
-    pub params: Option<PathBuf>,
-    /// Refuse frames with more pixels than this.
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Where the stages run: auto (GPU when an adapter exists), gpu or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -90,9 +80,9 @@ pub struct InputArgs {
     pub backend: BackendChoice,
 }
 
-/// The options of the commands that extract the features of a dataset (`experiments` and the
-/// learning commands, through [`LearnArgs`]): threads, stage parameters, frame size limit and
-/// backend.
+/// The options of the commands that extract the features of a dataset (`extract`,
+/// `experiments` and the learning commands, through [`LearnArgs`]): threads, stage
+/// parameters, frame size limit and backend.
 #[derive(Args, Debug, Clone)]
 pub struct ComputeArgs {
     /// Worker threads for feature extraction (default: all cores).
@@ -101,6 +91,7 @@ pub struct ComputeArgs {
     /// TOML or JSON file overriding stage parameters.
     #[arg(long)]
     pub params: Option<PathBuf>,
+    /// Refuse frames with more pixels than this.
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
@@ -297,16 +288,16 @@ fn dominant_classes(si: &[f32]) -> String {
 }
 
 fn extract_command(a: &ExtractArgs) -> Result<()> {
-    let params = load_params(a.params.as_deref())?;
+    let params = load_params(a.compute.params.as_deref())?;
     let manifest = Manifest::read(&a.manifest)?;
     let dir = a.manifest.parent().unwrap_or(Path::new("."));
-    let jobs = jobs(a.jobs)?;
+    let jobs = jobs(a.compute.jobs)?;
     let opts = ExtractOptions {
         out: a.out.clone(),
-        backend: Backend::open(a.backend)?,
+        backend: Backend::open(a.compute.backend)?,
         jobs,
         shard: a.shard,
-        max_pixels: a.max_pixels,
+        max_pixels: a.compute.max_pixels,
     };
     let s = extract(&manifest, dir, &params, &opts)?;
     let rate = if s.seconds > 0.0 { s.computed as f64 / s.seconds } else { 0.0 };
