@@ -17,6 +17,7 @@ pub mod plane;
 pub mod pyramid;
 pub mod ridges;
 pub mod rng;
+pub mod segmentation;
 pub mod shape_index;
 #[cfg(test)]
 mod test_support;
