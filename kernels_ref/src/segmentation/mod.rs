@@ -33,6 +33,16 @@ use std::collections::VecDeque;
 /// The defaults are tuned for 640x480 depth frames of a pile 0.7-0.9 m below the camera, about
 /// 1.3 mm per pixel at the table; see each field for how it scales with the resolution.
 ///
+/// `normal_weight` and `min_size` were chosen on 12 generated piles of 5 garments
+/// (`clothsort::synth::pile`, stereo sensor, seeds 1000 and 1001; `tests/segment_piles.rs`
+/// `tune`), scored by whether the target is a garment nothing lies on, its IoU with that
+/// garment's visible pixels, and how many visible garments get a segment of their own.
+/// With 20 mm/rad and 1000 px: 8/12 targets uncovered, mean IoU 0.47, 19/49 garments matched;
+/// with 40 mm/rad and 4000 px: 11/12, 0.76, 31/49. The generator's garments are 40-250 mm
+/// tall heaps whose flanks have larger height differences per pixel pair than the step
+/// where one garment lies on another (a median of 2-13 mm, 1-5 mm on a third of the
+/// boundaries), so the boundary shows mostly as a turn of the normals.
+///
 /// ```
 /// use kernels_ref::segmentation::SegmentParams;
 /// let p = SegmentParams::default();
@@ -52,11 +62,12 @@ pub struct SegmentParams {
     /// `k` by `s^2` to keep the same physical behaviour.
     pub k: f64,
     /// Smallest segment (px) after the FH merge pass: a smaller component merges with the
-    /// neighbour across its cheapest edge, as in FH's implementation. Default 1000 px (about
-    /// 1700 mm^2 at 1.3 mm/px, a 41 mm square): larger than the strips that the smoothed step
-    /// at a garment's edge leaves behind (one or two pixels wide, a few hundred long; 500 px
-    /// let some survive), smaller than any garment (a sock is about 8000 px). Scale by `s^2`
-    /// like `k`.
+    /// neighbour across its cheapest edge, as in FH's implementation. Default 4000 px (about
+    /// 6800 mm^2 at 1.3 mm/px, an 82 mm square): the flanks and crests of a heap come out of
+    /// the FH pass as fragments of a few thousand px; merging them into a neighbour lifted the
+    /// mean target IoU on the tuning piles from 0.58 (1000 px) to 0.71 (3000) and 0.76 (4000;
+    /// 5000: 0.76 with fewer garments matched). A visible part smaller than this cannot be a
+    /// segment of its own (a sock lying flat is about 8000 px). Scale by `s^2` like `k`.
     pub min_size: usize,
     /// Strips left over by the merge pass join the neighbour across their cheapest edge: a
     /// strip is a segment whose pixels lie on average at most this far from its border
@@ -73,13 +84,14 @@ pub struct SegmentParams {
     /// between the two pixels that straddle it. 0.5 and 1.0-1.5 did worse on the test piles.
     pub sigma: f64,
     /// Weight of the normals (mm per radian of angle between neighbouring unit normals).
-    /// Default 20 mm/rad. With it the weight is roughly even across a wrinkle (the height
-    /// term peaks on its flanks, the normal term at its crest and trough), so wrinkles make no
-    /// internal boundaries; at a garment's edge both add up: a 5 mm step smoothed by 0.8 px
-    /// gives 2.3 mm of height difference on the straddling pair and a 0.4-0.5 rad turn of the
-    /// normals on the pairs beside it (8-10 mm). 16 let thin garments merge more often, 24-32
-    /// split steep wrinkles. The angle per pixel pair does not depend on the resolution, but
-    /// it grows with curvature x pixel size: at finer pixels, wrinkles weigh less.
+    /// Default 40 mm/rad. On the tuning piles (with `min_size` 4000) 30 gave 11/12 uncovered
+    /// targets but a mean IoU of 0.66 (garments merged), 45 and 50 split heaps and picked
+    /// fragments (9/12 and 8/12 uncovered); with 1000 px, 0 (heights only) gave an IoU of
+    /// 0.24 and 20 one of 0.47. At a garment's edge both terms add up: a 5 mm step smoothed
+    /// by 0.8 px gives 2.3 mm of height difference on the straddling pair and a 0.4-0.5 rad
+    /// turn of the normals on the pairs beside it. The angle per pixel pair does not depend on
+    /// the resolution, but it grows with curvature x pixel size: at finer pixels, wrinkles
+    /// weigh less.
     pub normal_weight: f64,
     /// Pile pixels lower than this above the table (mm) are treated as table: label 0, no
     /// edges. Default 1 mm: below any garment, above the residue of a table-plane fit.
@@ -90,10 +102,10 @@ impl Default for SegmentParams {
     fn default() -> Self {
         SegmentParams {
             k: 150.0,
-            min_size: 1000,
+            min_size: 4000,
             strip_px: 2.5,
             sigma: 0.8,
-            normal_weight: 20.0,
+            normal_weight: 40.0,
             min_height_mm: 1.0,
         }
     }

@@ -128,8 +128,8 @@ fn median(v: &mut [f32]) -> f64 {
 /// use kernels_ref::grid::{Grid, Mask};
 /// use kernels_ref::segmentation::{occlusion, segment_pile, OcclusionParams, SegmentParams};
 /// // A 6 mm garment lying on the right half of a 4 mm one.
-/// let h = Grid::from_fn(80, 40, |x, _| if x < 40 { 4.0f32 } else { 10.0 });
-/// let s = segment_pile(&h, &Mask::new(80, 40, true), 1.3, &SegmentParams::default()).unwrap();
+/// let h = Grid::from_fn(160, 60, |x, _| if x < 80 { 4.0f32 } else { 10.0 });
+/// let s = segment_pile(&h, &Mask::new(160, 60, true), 1.3, &SegmentParams::default()).unwrap();
 /// let occ = occlusion(&s, &h, &OcclusionParams::default()).unwrap();
 /// assert_eq!(occ.on_top, vec![false, true]);
 /// assert_eq!((occ.covers[0].over, occ.covers[0].under, occ.covers[0].step_mm), (2, 1, 6.0));
@@ -208,9 +208,9 @@ pub fn occlusion(
 /// use kernels_ref::segmentation::{
 ///     occlusion, segment_pile, target, OcclusionParams, SegmentParams,
 /// };
-/// // The larger garment (x < 60) lies under the smaller one.
-/// let h = Grid::from_fn(90, 40, |x, _| if x < 60 { 4.0f32 } else { 10.0 });
-/// let s = segment_pile(&h, &Mask::new(90, 40, true), 1.3, &SegmentParams::default()).unwrap();
+/// // The larger garment (x < 120) lies under the smaller one.
+/// let h = Grid::from_fn(200, 60, |x, _| if x < 120 { 4.0f32 } else { 10.0 });
+/// let s = segment_pile(&h, &Mask::new(200, 60, true), 1.3, &SegmentParams::default()).unwrap();
 /// let occ = occlusion(&s, &h, &OcclusionParams::default()).unwrap();
 /// assert_eq!(target(&s, &occ), Some(2));
 /// ```
