@@ -3,7 +3,7 @@
 //! [`write_line_chart`]), e.g. accuracy against codebook size.
 
 mod axis;
-mod canvas;
+pub(crate) mod canvas;
 mod font;
 
 pub use font::{

@@ -4,6 +4,8 @@
 //! Needs a wgpu adapter (lavapipe); without one the tests print a note and pass, except under
 //! `CI=true`, where a missing adapter is a failure.
 
+mod common;
+
 use clothsort::backend::{Backend, BackendChoice};
 use clothsort::cli::{features_of_file, InputArgs};
 use clothsort::io::DEFAULT_MAX_PIXELS;
@@ -22,19 +24,6 @@ const BSP_RELATIVE: f32 = 1e-4;
 const BSP_ABSOLUTE: f32 = 1e-5;
 /// BSP descriptors are sampled on the ridges, so their count may differ by as much.
 const BSP_COUNT_RELATIVE: f64 = 0.02;
-
-fn gpu_or_skip() -> Option<Backend> {
-    match Backend::open(BackendChoice::Gpu) {
-        Ok(b) => Some(b),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("CI=true but no GPU adapter: {e}")
-        }
-        Err(e) => {
-            eprintln!("note: skipping GPU features test: {e}");
-            None
-        }
-    }
-}
 
 fn frame(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("data").join(format!("{name}.png"))
@@ -58,7 +47,7 @@ fn l1(a: &[f32], b: &[f32]) -> f64 {
 
 #[test]
 fn gpu_and_cpu_blocks_agree_on_the_ctu_frames() {
-    let Some(gpu) = gpu_or_skip() else { return };
+    let Some(gpu) = common::gpu_or_skip() else { return };
     let cpu = Backend::cpu();
     for name in ["cloD00023", "cloD01158", "cloD02321"] {
         let (g, c) = (features(&gpu, name), features(&cpu, name));
@@ -113,7 +102,7 @@ fn gpu_and_cpu_blocks_agree_on_the_ctu_frames() {
 
 #[test]
 fn features_command_reports_its_backend_and_adapter() {
-    let Some(_) = gpu_or_skip() else { return };
+    let Some(_) = common::gpu_or_skip() else { return };
     let run = |backend: &str| -> serde_json::Value {
         let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
             .args(["features", "--backend", backend])
@@ -166,7 +155,7 @@ fn gpu_backend_without_an_adapter_is_a_one_line_error() {
 
 #[test]
 fn a_second_frame_reuses_the_first_frames_buffers() {
-    let Some(gpu) = gpu_or_skip() else { return };
+    let Some(gpu) = common::gpu_or_skip() else { return };
     let engine = gpu.engine().expect("a GPU backend has an engine");
     let first = features(&gpu, "cloD01158");
     let pooled = engine.pooled_buffers();

@@ -1,5 +1,7 @@
 //! From features to categories: the evaluation protocol, models on disk and `classify`.
 
+mod common;
+
 use clothsort::backend::Backend;
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::dataset::{load_frames, read_feature_table, FrameRecord};
@@ -199,15 +201,10 @@ fn models_round_trip_and_damaged_ones_are_refused() {
 
 #[test]
 fn gpu_recogniser_classifies_like_the_cpu() {
-    use clothsort::backend::BackendChoice;
     use clothsort::classifier::choice::ClassifierKind;
     use clothsort::fusion::BspEncoding;
     use clothsort::recogniser::Recogniser;
-    let gpu = match Backend::open(BackendChoice::Gpu) {
-        Ok(gpu) => gpu,
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => panic!("CI=true but {e}"),
-        Err(e) => return eprintln!("note: no GPU adapter, test skipped: {e}"),
-    };
+    let Some(gpu) = common::gpu_or_skip() else { return };
     let dir = tempfile::tempdir().unwrap();
     let (_, frames) = tiny_dataset(dir.path());
     let refs: Vec<&FrameRecord> = frames.iter().collect();

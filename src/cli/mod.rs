@@ -14,9 +14,11 @@ use std::path::{Path, PathBuf};
 
 mod experiments;
 mod learn;
+mod sort;
 mod synth;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use sort::{SortSceneArgs, SortSimArgs};
 pub use synth::SynthArgs;
 
 #[derive(Parser, Debug)]
@@ -47,6 +49,10 @@ pub enum Command {
     /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv), or
     /// piles of garments for the sorting task (--scene pile).
     Synth(SynthArgs),
+    /// Segments a pile, picks the top garment, recognises it and finds its grasp points.
+    SortScene(SortSceneArgs),
+    /// The sorting loop on generated piles: Table IV, segmentation IoU, grasp success.
+    SortSim(SortSimArgs),
 }
 
 #[derive(Args, Debug)]
@@ -140,6 +146,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
         Command::Experiments(a) => experiments::experiments_command(&a),
+        Command::SortScene(a) => sort::sort_scene_command(&a),
+        Command::SortSim(a) => sort::sort_sim_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())

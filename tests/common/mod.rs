@@ -15,6 +15,22 @@ pub const TABLE_MM: f64 = 1000.0;
 pub const LABEL_TABLE: u8 = 1;
 pub const LABEL_GARMENT: u8 = 2;
 
+/// The GPU backend, or `None` (with a note) when this machine has no adapter; under
+/// `CI=true` a missing adapter fails the test instead, so CI never passes by skipping.
+pub fn gpu_or_skip() -> Option<clothsort::backend::Backend> {
+    use clothsort::backend::{Backend, BackendChoice};
+    match Backend::open(BackendChoice::Gpu) {
+        Ok(b) => Some(b),
+        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
+            panic!("CI=true but no GPU adapter: {e}")
+        }
+        Err(e) => {
+            eprintln!("note: no GPU adapter, GPU test skipped: {e}");
+            None
+        }
+    }
+}
+
 /// `tests/data` of the package.
 pub fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("data")

@@ -112,6 +112,24 @@ impl Default for SegmentParams {
 }
 
 impl SegmentParams {
+    /// The same physical behaviour at a resolution `s` times finer (pixels per mm): `k` and
+    /// `min_size` scale by `s^2` (they count pixels), `strip_px` by `s`; `sigma` stays, as it
+    /// acts on each pixel's own sensor noise.
+    ///
+    /// ```
+    /// use kernels_ref::segmentation::SegmentParams;
+    /// let half = SegmentParams::default().scaled(0.5);
+    /// assert_eq!((half.k, half.min_size, half.strip_px), (37.5, 1000, 1.25));
+    /// ```
+    pub fn scaled(&self, s: f64) -> SegmentParams {
+        SegmentParams {
+            k: self.k * s * s,
+            min_size: (self.min_size as f64 * s * s).round() as usize,
+            strip_px: self.strip_px * s,
+            ..self.clone()
+        }
+    }
+
     /// Ok when every value is finite and in range (`k > 0`, `sigma` in [0, 50] px,
     /// `normal_weight >= 0`).
     ///

@@ -1,0 +1,300 @@
+//! `sort-scene` and `sort-sim`: the sorting perception on one frame, and its simulation.
+
+use crate::backend::{Backend, BackendChoice};
+use crate::error::{Error, Result};
+use crate::io::{read_depth, read_mask, DepthReadOptions, DEFAULT_MAX_PIXELS};
+use crate::model::Model;
+use crate::params::CheckedParams;
+use crate::recogniser::Recogniser;
+use crate::sorting::{sort_scene, SceneInput, SceneResult, SortParams};
+use clap::{Args, ValueEnum};
+use kernels_ref::plane::Intrinsics;
+use std::path::{Path, PathBuf};
+
+/// Which sensor's default intrinsics apply when `--fx ...` are not given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CameraSensor {
+    /// The generator's camera (58 degree horizontal field of view), scaled to the frame.
+    Stereo,
+    /// The ASUS Xtion's factory VGA intrinsics (fx = fy = 570.3), scaled to the frame.
+    Xtion,
+}
+
+/// Pinhole intrinsics of the depth camera, for the grasps' camera coordinates.
+#[derive(Args, Debug, Clone)]
+pub struct CameraArgs {
+    /// Which defaults the intrinsics take (the model's own camera, when it has one, wins).
+    #[arg(long, value_enum, default_value_t = CameraSensor::Stereo)]
+    pub sensor: CameraSensor,
+    #[arg(long)]
+    pub fx: Option<f64>,
+    #[arg(long)]
+    pub fy: Option<f64>,
+    #[arg(long)]
+    pub cx: Option<f64>,
+    #[arg(long)]
+    pub cy: Option<f64>,
+}
+
+impl CameraArgs {
+    /// The intrinsics for a `w x h` frame: the flags given, the rest from `base` (the model's
+    /// camera) or the sensor's defaults.
+    pub fn intrinsics(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<Intrinsics> {
+        let default = base.unwrap_or_else(|| match self.sensor {
+            CameraSensor::Stereo => Intrinsics::default_for(w, h),
+            CameraSensor::Xtion => {
+                let f = 570.3 * w as f64 / 640.0;
+                Intrinsics { fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 }
+            }
+        });
+        let cam = Intrinsics {
+            fx: self.fx.unwrap_or(default.fx),
+            fy: self.fy.unwrap_or(default.fy),
+            cx: self.cx.unwrap_or(default.cx),
+            cy: self.cy.unwrap_or(default.cy),
+        };
+        let ok = |v: f64| v.is_finite();
+        if !(ok(cam.cx) && ok(cam.cy) && cam.fx.is_finite() && cam.fx > 0.0 && cam.fy > 0.0) {
+            return Err(Error::parameter(format!(
+                "camera intrinsics fx {} fy {} cx {} cy {}: focal lengths must be finite and \
+                 > 0, the principal point finite",
+                cam.fx, cam.fy, cam.cx, cam.cy
+            )));
+        }
+        Ok(cam)
+    }
+}
+
+/// Felzenszwalb-Huttenlocher parameters and the rest of the sorting perception.
+#[derive(Args, Debug, Clone)]
+pub struct SortParamArgs {
+    /// TOML or JSON file of sorting parameters (`[segmentation]`, `[grasp]`, ...); the flags
+    /// below override it.
+    #[arg(long)]
+    pub sort_params: Option<PathBuf>,
+    /// FH scale: larger k, larger segments.
+    #[arg(long)]
+    pub k: Option<f64>,
+    /// FH: segments smaller than this (px) merge with a neighbour.
+    #[arg(long)]
+    pub min_size: Option<usize>,
+    /// FH: Gaussian smoothing of the heights before the edge weights (px).
+    #[arg(long)]
+    pub sigma: Option<f64>,
+}
+
+impl SortParamArgs {
+    pub fn params(&self) -> Result<SortParams> {
+        let mut p = match &self.sort_params {
+            Some(path) => load_sort_params(path)?,
+            None => SortParams::default(),
+        };
+        if let Some(k) = self.k {
+            p.segmentation.k = k;
+        }
+        if let Some(m) = self.min_size {
+            p.segmentation.min_size = m;
+        }
+        if let Some(s) = self.sigma {
+            p.segmentation.sigma = s;
+        }
+        p.check()?;
+        Ok(p)
+    }
+}
+
+fn load_sort_params(path: &Path) -> Result<SortParams> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let parsed = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).map_err(|e| e.to_string())
+    } else {
+        toml::from_str(&text).map_err(|e| e.to_string())
+    };
+    parsed.map_err(|e| Error::parameter(format!("{}: {e}", path.display())))
+}
+
+#[derive(Args, Debug)]
+pub struct SortSceneArgs {
+    /// Depth map of the pile (any format `features` reads).
+    pub depth: PathBuf,
+    #[arg(long)]
+    pub model: PathBuf,
+    /// PNG of the table's area: non-zero = table or what lies on it, 0 = ignore.
+    #[arg(long)]
+    pub mask_table: Option<PathBuf>,
+    /// Print the result as one JSON object (default: a short summary).
+    #[arg(long)]
+    pub json: bool,
+    /// Draw segments, target and grasps over the depth into this PNG.
+    #[arg(long)]
+    pub viz: Option<PathBuf>,
+    /// Millimetres per stored depth unit.
+    #[arg(long, default_value_t = 1.0)]
+    pub depth_scale: f32,
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Where the recognition runs: auto (GPU when an adapter exists), gpu or cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub sort: SortParamArgs,
+}
+
+pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
+    let sort = a.sort.params()?;
+    let model = Model::load(&a.model)?;
+    let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
+    let depth = read_depth(&a.depth, &read)?;
+    let (w, h) = (depth.width(), depth.height());
+    let area = match &a.mask_table {
+        Some(m) => Some(read_mask(m, w, h, a.max_pixels)?.map(|&v| v != 0)),
+        None => None,
+    };
+    let mut feature_params = model.feature_params.clone();
+    feature_params.camera = Some(a.camera.intrinsics(w, h, feature_params.camera)?);
+    let params: CheckedParams = feature_params.check()?;
+    let recogniser = Recogniser::new(model, Backend::open(a.backend)?)?;
+    let input = SceneInput { depth: &depth, table_area: area.as_ref() };
+    let result =
+        sort_scene(&recogniser, &params, &sort, &input).map_err(|e| e.in_file(&a.depth))?;
+    if let Some(path) = &a.viz {
+        crate::sorting::viz::write_scene_png(path, &depth, &result)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&scene_json(&a.depth, &result)).expect("JSON"));
+    } else {
+        print_summary(&a.depth, &result);
+    }
+    Ok(())
+}
+
+/// The JSON of one result: the scene, with the timings as an object.
+pub fn scene_json(depth: &Path, r: &SceneResult) -> serde_json::Value {
+    let mut v = serde_json::to_value(r).expect("a scene result serialises");
+    let timings: serde_json::Map<String, serde_json::Value> =
+        r.timings_ms.iter().map(|(k, t)| (k.clone(), (*t).into())).collect();
+    let scores: serde_json::Map<String, serde_json::Value> =
+        r.scores.iter().map(|(k, s)| (k.clone(), (*s).into())).collect();
+    v["timings_ms"] = timings.into();
+    v["scores"] = scores.into();
+    v["depth"] = depth.display().to_string().into();
+    v
+}
+
+fn print_summary(depth: &Path, r: &SceneResult) {
+    println!("{}: {} segments, {} on top", depth.display(), r.segments.len(), {
+        r.segments.iter().filter(|s| s.on_top).count()
+    });
+    match (r.target, &r.category) {
+        (Some(t), Some(c)) => println!("target: segment {t}, {c}"),
+        _ => println!("target: none (empty table)"),
+    }
+    for (i, g) in r.grasps.iter().enumerate() {
+        let at = g
+            .camera_mm
+            .map_or("-".to_string(), |p| format!("({:.0}, {:.0}, {:.0}) mm", p[0], p[1], p[2]));
+        println!(
+            "grasp {}: pixel ({}, {}), {at}, fold {:.1} mm wide, {:.1} mm high",
+            i + 1,
+            g.pixel[0],
+            g.pixel[1],
+            g.width_mm,
+            g.height_mm
+        );
+    }
+    let total = r.timings_ms.last().map_or(0.0, |t| t.1);
+    println!("{:.0} ms on {}", total, r.backend);
+}
+
+#[derive(Args, Debug)]
+pub struct SortSimArgs {
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Piles to sort.
+    #[arg(long, default_value_t = 10)]
+    pub piles: usize,
+    /// Garments per pile.
+    #[arg(long, default_value_t = 5)]
+    pub garments: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Which sensor the robot sees the piles with.
+    #[arg(long, value_enum, default_value_t = CameraSensor::Stereo)]
+    pub sensor: CameraSensor,
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    /// Piles draw items from this index of every category on (a default dataset trains on
+    /// items 0-9, so 10 gives garments the model has never seen).
+    #[arg(long, default_value_t = 10)]
+    pub item_offset: usize,
+    /// Grasps tried per garment before a person takes it away.
+    #[arg(long, default_value_t = 5)]
+    pub max_tries: usize,
+    /// How far (px) from a true crest of the garment a grasp may land and still hold.
+    #[arg(long, default_value_t = 2)]
+    pub crest_tolerance: usize,
+    /// Write `sort-sim.json` and `sort-sim.md` into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// With --out: also draw every iteration (segments, target, grasps, the garment's true
+    /// crests in green) as `pile_PP_step_S.png`.
+    #[arg(long, requires = "out")]
+    pub viz: bool,
+    /// Where the recognition runs: auto (GPU when an adapter exists), gpu or cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub sort: SortParamArgs,
+}
+
+pub fn sort_sim_command(a: &SortSimArgs) -> Result<()> {
+    use crate::sorting::sim::{run_sim, SimSettings};
+    use crate::synth::pile::PileParams;
+    let sort = a.sort.params()?;
+    let model = Model::load(&a.model)?;
+    let piles = PileParams {
+        garments: a.garments,
+        categories: model.labels.clone(),
+        item_offset: a.item_offset,
+        width: a.width,
+        height: a.height,
+        sensors: vec![match a.sensor {
+            CameraSensor::Stereo => crate::synth::Sensor::Stereo,
+            CameraSensor::Xtion => crate::synth::Sensor::Xtion,
+        }],
+        seed: a.seed,
+        piles: a.piles,
+        ..PileParams::default()
+    }
+    .check()?;
+    if a.max_tries == 0 {
+        return Err(Error::parameter("--max-tries must be at least 1"));
+    }
+    let params = model.feature_params.clone().check()?;
+    let recogniser = Recogniser::new(model, Backend::open(a.backend)?)?;
+    let settings = SimSettings {
+        piles,
+        sort,
+        max_tries: a.max_tries,
+        crest_tolerance_px: a.crest_tolerance,
+        show_progress: true,
+        viz_dir: a.viz.then(|| a.out.clone()).flatten(),
+    };
+    if let Some(dir) = &settings.viz_dir {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let report = run_sim(&recogniser, &params, &settings)?;
+    let md = report.markdown();
+    print!("{md}");
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let json = serde_json::to_vec_pretty(&report).expect("a report serialises");
+        crate::io::write_atomic(&dir.join("sort-sim.json"), |w| w.write_all(&json))?;
+        crate::io::write_atomic(&dir.join("sort-sim.md"), |w| w.write_all(md.as_bytes()))?;
+    }
+    Ok(())
+}
