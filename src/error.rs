@@ -72,6 +72,19 @@ impl Error {
         }
     }
 
+    /// The variant's name in lower case ("decoding", "unsupported", "limits", "parameter",
+    /// "input", "io"): the `kind` of `clothsort serve`'s error answers.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Error::Decoding { .. } => "decoding",
+            Error::Unsupported { .. } => "unsupported",
+            Error::Limits { .. } => "limits",
+            Error::Parameter { .. } => "parameter",
+            Error::Input { .. } => "input",
+            Error::Io { .. } => "io",
+        }
+    }
+
     /// Names `path` in an [`Error::Input`] that came from processing that file's content.
     pub fn in_file(self, path: &Path) -> Self {
         match self {

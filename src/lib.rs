@@ -21,5 +21,6 @@ pub mod plot;
 pub mod recogniser;
 pub mod report;
 pub mod scaler;
+pub mod serve;
 pub mod synth;
 pub mod viz;

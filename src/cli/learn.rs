@@ -301,6 +301,20 @@ pub fn classify_one(
     mask: Option<&Path>,
     read: &DepthReadOptions,
 ) -> Result<Value> {
+    classify_named(recogniser, params, depth, mask, read, depth)
+}
+
+/// [`classify_one`] with the frame named `shown_as` in the JSON's `depth` field: the one
+/// function behind `classify` and `serve`'s `/v1/classify` (which reads an upload from a
+/// temporary file and names it as the client did).
+pub fn classify_named(
+    recogniser: &Recogniser,
+    params: &CheckedParams,
+    depth: &Path,
+    mask: Option<&Path>,
+    read: &DepthReadOptions,
+    shown_as: &Path,
+) -> Result<Value> {
     let start = Instant::now();
     let (backend, model) = (recogniser.backend(), recogniser.model());
     let f = features_of_files(backend, depth, mask, read, params, false)?;
@@ -316,7 +330,7 @@ pub fn classify_one(
     timings.insert("encode_and_classify".into(), classify_ms.into());
     timings.insert("total".into(), (start.elapsed().as_secs_f64() * 1e3).into());
     Ok(json!({
-        "depth": depth, "category": category, "scores": scores,
+        "depth": shown_as, "category": category, "scores": scores,
         "backend": f.backend, "adapter": if f.backend == "gpu" { backend.adapter() } else { None },
         "timings_ms": timings,
     }))

@@ -14,9 +14,11 @@ use std::path::{Path, PathBuf};
 
 mod experiments;
 mod learn;
+mod serve;
 mod synth;
 pub use experiments::ExperimentsArgs;
-pub use learn::{classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use serve::ServeArgs;
 pub use synth::SynthArgs;
 
 #[derive(Parser, Debug)]
@@ -47,6 +49,8 @@ pub enum Command {
     /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv), or
     /// piles of garments for the sorting task (--scene pile).
     Synth(SynthArgs),
+    /// Answers classification requests over HTTP with a model loaded once (see README).
+    Serve(ServeArgs),
 }
 
 #[derive(Args, Debug)]
@@ -149,6 +153,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
         Command::Experiments(a) => experiments::experiments_command(&a),
+        Command::Serve(a) => serve::serve_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())

@@ -1,0 +1,99 @@
+//! The HTTP routes.
+//!
+//! - `POST /v1/classify[?depth_scale=MM][&deadline_ms=D]`: one frame (raw body, or
+//!   multipart `depth` + `mask`) → `classify`'s JSON line plus `queue_ms`, `compute_ms`.
+//!   `deadline_ms` can only shorten the server's `--deadline-ms`.
+//! - `GET /v1/health`: model, backend, workers, queue, uptime.
+//! - `GET /metrics`: Prometheus text.
+
+use super::answer::{ApiError, ErrorKind};
+use super::jobs::{ClassifyJob, Job};
+use super::metrics::Endpoint;
+use super::queue::Refused;
+use super::state::AppState;
+use super::upload::read_upload;
+use axum::extract::{DefaultBodyLimit, Query, Request, State};
+use axum::http::{header, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The server's routes over `state`.
+pub fn router(state: Arc<AppState>) -> Router {
+    let limit = state.max_body_bytes;
+    Router::new()
+        .route("/v1/classify", post(classify))
+        .route("/v1/health", get(health))
+        .route("/metrics", get(metrics))
+        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint") })
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method", "method not allowed here")
+        })
+        .layer(DefaultBodyLimit::max(limit))
+        .layer(middleware::from_fn_with_state(state.clone(), track))
+        .with_state(state)
+}
+
+/// Counts every answer by endpoint, latency and error kind.
+async fn track(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    let endpoint = Endpoint::of_path(req.uri().path());
+    let start = Instant::now();
+    let response = next.run(req).await;
+    let kind = response.extensions().get::<ErrorKind>().map(|k| k.0);
+    state.metrics.observe(endpoint, start.elapsed(), kind);
+    response
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClassifyQuery {
+    depth_scale: Option<f32>,
+    deadline_ms: Option<u64>,
+}
+
+async fn classify(State(state): State<Arc<AppState>>, req: Request) -> Response {
+    match classify_answer(&state, req).await {
+        Ok(v) => Json(v).into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+async fn classify_answer(state: &AppState, req: Request) -> Result<serde_json::Value, ApiError> {
+    let Query(query) = Query::<ClassifyQuery>::try_from_uri(req.uri())
+        .map_err(|r| ApiError::parameter(r.body_text()))?;
+    let deadline = match query.deadline_ms {
+        Some(0) => return Err(ApiError::parameter("deadline_ms must be at least 1")),
+        Some(ms) => state.deadline.min(Duration::from_millis(ms)),
+        None => state.deadline,
+    };
+    let upload = read_upload(req, state.max_body_bytes).await?;
+    let job = Job::Classify(ClassifyJob { upload, depth_scale_mm: query.depth_scale.unwrap_or(1.0) });
+    let answer = state.queue.submit(job).map_err(|r| match r {
+        Refused::Full => ApiError::queue_full(state.queue.capacity()),
+        Refused::Closed => ApiError::shutting_down(),
+    })?;
+    let finished = match tokio::time::timeout(deadline, answer).await {
+        Ok(Ok(f)) => f,
+        Ok(Err(_)) => return Err(ApiError::shutting_down()),
+        // Dropping the receiver tells the worker nobody waits (it skips or discards the job).
+        Err(_) => return Err(ApiError::deadline(deadline.as_millis() as u64)),
+    };
+    let mut v = finished.outcome?;
+    v["queue_ms"] = finished.queue_ms.into();
+    v["compute_ms"] = finished.compute_ms.into();
+    Ok(v)
+}
+
+async fn health(State(state): State<Arc<AppState>>) -> Response {
+    Json(state.health_now()).into_response()
+}
+
+async fn metrics(State(state): State<Arc<AppState>>) -> Response {
+    let q = &state.queue;
+    let text = state.metrics.render(q.stats(), q.capacity(), q.workers(), state.started.elapsed());
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+}

@@ -1,0 +1,419 @@
+//! `clothsort serve` as a client sees it: the binary on a loopback port the system picks,
+//! answering over HTTP what `classify` prints, refusing what it refuses, shedding load with
+//! 503 and stopping cleanly.
+
+mod common;
+mod http;
+
+use clothsort::backend::Backend;
+use clothsort::classifier::choice::ClassifierSettings;
+use clothsort::dataset::load_frames;
+use clothsort::fusion::{BlockSet, CodebookSettings};
+use clothsort::io::Manifest;
+use clothsort::model::Model;
+use clothsort::params::CheckedParams;
+use clothsort::synth::{synthesize, Sensor, SynthParams};
+use common::*;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Barrier, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_clothsort");
+const REAL: [&str; 3] = ["cloD01158", "cloD00023", "cloD02321"];
+
+/// A small model trained once for every test of this file: 3 categories x 2 items x 1
+/// configuration at 240x180, 8 codebook atoms.
+fn model() -> &'static Path {
+    static MODEL: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, path) = MODEL.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        let p = SynthParams {
+            categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
+            items_per_class: 2,
+            configs_per_item: 1,
+            width: 240,
+            height: 180,
+            sensors: vec![Sensor::Xtion],
+            seed: 5,
+        };
+        let s = synthesize(&p.check().unwrap(), &data, false).unwrap();
+        let m = Manifest::read(&s.manifest).unwrap();
+        let cache = dir.path().join("cache");
+        let frames =
+            load_frames(&m, &data, &cache, &CheckedParams::default(), &Backend::cpu(), 2, 1 << 24)
+                .unwrap();
+        let codebook = CodebookSettings { atoms: 8, sample: 4000, ..CodebookSettings::default() };
+        let classifier = ClassifierSettings::default();
+        let model =
+            Model::train(&frames, Default::default(), &BlockSet::all(), &codebook, &classifier, 0)
+                .unwrap();
+        let path = dir.path().join("tiny.model");
+        model.save(&path).unwrap();
+        (dir, path)
+    });
+    path
+}
+
+/// A running `clothsort serve`; killed when dropped.
+struct Server {
+    child: Child,
+    addr: SocketAddr,
+    log: Arc<Mutex<String>>,
+}
+
+impl Server {
+    /// Starts the binary on `127.0.0.1:0` with the tiny model, on the CPU unless `extra`
+    /// says otherwise, and waits for the address it prints.
+    fn start(extra: &[&str]) -> Server {
+        let mut args = vec!["serve", "--model", model().to_str().unwrap(), "--listen", "127.0.0.1:0"];
+        if !extra.contains(&"--backend") {
+            args.extend(["--backend", "cpu"]);
+        }
+        args.extend(extra);
+        let mut child = Command::new(BIN)
+            .args(&args)
+            .env("RUST_BACKTRACE", "1")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the binary starts");
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let log = Arc::new(Mutex::new(String::new()));
+        let addr = loop {
+            let line = lines.next().expect("the server says where it listens").unwrap();
+            log.lock().unwrap().push_str(&format!("{line}\n"));
+            if let Some(a) = line.strip_prefix("clothsort serve: listening on http://") {
+                break a.parse().unwrap();
+            }
+        };
+        // Keep reading stderr, so the server never blocks on a full pipe.
+        let sink = log.clone();
+        std::thread::spawn(move || {
+            for line in lines.map_while(Result::ok) {
+                sink.lock().unwrap().push_str(&format!("{line}\n"));
+            }
+        });
+        Server { child, addr, log }
+    }
+
+    fn log(&self) -> String {
+        self.log.lock().unwrap().clone()
+    }
+
+    /// Waits until the health answer satisfies `ready`.
+    fn wait_health(&self, ready: impl Fn(&Value) -> bool) {
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(120) {
+            if ready(&http::get(self.addr, "/v1/health").json()) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        panic!("health never became ready");
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `clothsort classify --model M FILE [args]` run in `dir`: its JSON line, or the error line
+/// without the `clothsort: error: ` prefix.
+fn cli_classify(dir: &Path, file: &str, args: &[&str]) -> Result<Value, String> {
+    let out = Command::new(BIN)
+        .current_dir(dir)
+        .args(["classify", "--model", model().to_str().unwrap(), file])
+        .args(args)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    if out.status.success() {
+        Ok(serde_json::from_slice(&out.stdout).unwrap())
+    } else {
+        let line = stderr.lines().find(|l| !l.starts_with("note: ")).unwrap();
+        Err(line.strip_prefix("clothsort: error: ").unwrap().to_string())
+    }
+}
+
+/// The fields that must match `classify` exactly (timings differ by nature; `depth` names
+/// the upload).
+fn same_answer(server: &Value, cli: &Value) {
+    for key in ["category", "scores", "backend", "adapter"] {
+        assert_eq!(server[key], cli[key], "{key}: server {server} cli {cli}");
+    }
+    let keys = |v: &Value| v["timings_ms"].as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+    assert_eq!(keys(server), keys(cli));
+    let cli_keys: Vec<&String> = cli.as_object().unwrap().keys().collect();
+    let server_keys: Vec<&String> = server.as_object().unwrap().keys().collect();
+    assert_eq!(server_keys[..cli_keys.len()], cli_keys[..], "classify's keys first, in order");
+    assert_eq!(server_keys[cli_keys.len()..], ["queue_ms", "compute_ms"]);
+    assert!(server["queue_ms"].as_f64().unwrap() >= 0.0);
+    assert!(server["compute_ms"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn classify_answers_what_the_cli_prints() {
+    let server = Server::start(&["--workers", "2"]);
+    let data = data_dir();
+    for name in REAL {
+        let file = format!("{name}.png");
+        let bytes = std::fs::read(data.join(&file)).unwrap();
+        let cli = cli_classify(&data, &file, &["--backend", "cpu"]).unwrap();
+        let raw = http::post(server.addr, "/v1/classify", &bytes);
+        assert_eq!(raw.status, 200, "{}", raw.text());
+        assert!(raw.header("content-type").unwrap().starts_with("application/json"));
+        let raw = raw.json();
+        same_answer(&raw, &cli);
+        assert_eq!(raw["depth"], "depth", "a raw body is called depth");
+        let form = http::post_form(server.addr, "/v1/classify", &[("depth", &file, &bytes)]).json();
+        same_answer(&form, &cli);
+        assert_eq!(form["depth"], file.as_str(), "a multipart part keeps its file name");
+    }
+    // A depth scale and a mask, as `classify --depth-scale --mask` takes them.
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (160u32, 120u32);
+    let on = |i: u32| (40..120).contains(&(i % w)) && (30..90).contains(&(i / w));
+    let depth = png_l16(w, h, (0..w * h).map(|i| if on(i) { 9700 } else { 10000 }).collect());
+    let mask = png_l8(w, h, (0..w * h).map(|i| if on(i) { 2 } else { 1 }).collect());
+    write_file(dir.path(), "box.png", &depth);
+    write_file(dir.path(), "box_mask.png", &mask);
+    let args = ["--mask", "box_mask.png", "--depth-scale", "0.1", "--backend", "cpu"];
+    let parts: [(&str, &str, &[u8]); 2] =
+        [("depth", "box.png", &depth), ("mask", "box_mask.png", &mask)];
+    let served = http::post_form(server.addr, "/v1/classify?depth_scale=0.1", &parts);
+    match cli_classify(dir.path(), "box.png", &args) {
+        Ok(cli) => same_answer(&served.json(), &cli),
+        Err(line) => assert_eq!(served.json()["error"], line.as_str()),
+    }
+}
+
+/// The polo at half resolution (320x240, every other pixel): a real frame under 100 000
+/// pixels.
+fn half_polo() -> Vec<u8> {
+    let img = image::open(real_frame("cloD01158")).unwrap().into_luma16();
+    let (w, h) = (img.width() / 2, img.height() / 2);
+    let data = (0..w * h).map(|i| img.get_pixel(2 * (i % w), 2 * (i / w)).0[0]).collect();
+    png_l16(w, h, data)
+}
+
+#[test]
+fn corrupt_inputs_answer_400_with_the_cli_message_and_the_server_goes_on() {
+    let server = Server::start(&["--workers", "1"]);
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The corrupt files of tests/cli.rs's bad_inputs_fail_cleanly.
+    let junk: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+    let real = std::fs::read(real_frame("cloD01158")).unwrap();
+    let mut files: Vec<(String, Vec<u8>)> = vec![
+        ("empty.png".into(), vec![]),
+        ("truncated.png".into(), real[..real.len() / 3].to_vec()),
+        ("eight_bit.png".into(), png_l8(64, 64, vec![100; 64 * 64])),
+        ("zeros.png".into(), png_l16(64, 64, vec![0; 64 * 64])),
+        ("tiny.png".into(), png_l16(8, 8, vec![1000; 64])),
+    ];
+    for ext in ["png", "npy", "tiff", "pfm"] {
+        files.push((format!("junk.{ext}"), junk.clone()));
+    }
+    for (name, bytes) in &files {
+        write_file(d, name, bytes);
+        let cli = cli_classify(d, name, &["--backend", "cpu"]).unwrap_err();
+        let r = http::post_form(server.addr, "/v1/classify", &[("depth", name, bytes)]);
+        assert_eq!(r.status, 400, "{name}: {}", r.text());
+        let v = r.json();
+        assert_eq!(v["error"], cli.as_str(), "{name}: the CLI's message");
+        assert!(!cli.contains('\n') && cli.contains(name.as_str()), "{cli}");
+        assert!(["decoding", "unsupported", "input"].contains(&v["kind"].as_str().unwrap()), "{v}");
+    }
+    // A raw body is sniffed: junk of no known format, and no file name to go by.
+    let v = http::post(server.addr, "/v1/classify", &junk).json();
+    assert_eq!(v["kind"], "unsupported");
+    assert!(v["error"].as_str().unwrap().starts_with("unsupported file depth: unknown depth format"), "{v}");
+    // The CLI's parameter errors, by query.
+    let polo = &real;
+    let cli = cli_classify(&data_dir(), "cloD01158.png", &["--depth-scale", "0"]).unwrap_err();
+    let v = http::post(server.addr, "/v1/classify?depth_scale=0", polo);
+    assert_eq!((v.status, v.json()["error"].as_str().unwrap()), (400, cli.as_str()));
+    assert_eq!(v.json()["kind"], "parameter");
+    for bad in ["depth_scale=abc", "colour=red", "deadline_ms=0"] {
+        let r = http::post(server.addr, &format!("/v1/classify?{bad}"), polo);
+        assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "parameter"), "{bad}");
+    }
+    // A mask of the wrong size; a form without depth; an unknown field.
+    let small = png_l8(10, 10, vec![2; 100]);
+    let r = http::post_form(server.addr, "/v1/classify", &[("depth", "p.png", polo), ("mask", "m.png", &small)]);
+    assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "input"));
+    assert!(r.json()["error"].as_str().unwrap().contains("mask m.png is 10x10 but depth is 640x480"));
+    let r = http::post_form(server.addr, "/v1/classify", &[("mask", "m.png", &small)]);
+    assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "body"));
+    let r = http::post_form(server.addr, "/v1/classify", &[("depth", "p.png", polo), ("colour", "c", b"x")]);
+    assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "body"));
+    let r = http::request(server.addr, "POST", "/v1/classify", Some("multipart/form-data; boundary=x"), b"garbage", false)
+        .unwrap();
+    assert_eq!(r.status, 400, "{}", r.text());
+    // Wrong routes and methods answer JSON too.
+    assert_eq!(http::get(server.addr, "/v2/nothing").json()["kind"], "not_found");
+    assert_eq!(http::get(server.addr, "/v1/classify").status, 405);
+
+    // Still serving, the worker included.
+    let ok = http::post(server.addr, "/v1/classify", polo);
+    assert_eq!(ok.status, 200, "{}", ok.text());
+    let log = server.log();
+    assert!(!log.contains("panicked"), "{log}");
+    let metrics = http::get(server.addr, "/metrics").text();
+    assert!(metrics.contains("clothsort_errors_total{kind=\"decoding\"}"), "{metrics}");
+    assert!(metrics.contains("clothsort_jobs_panicked_total 0"), "{metrics}");
+}
+
+#[test]
+fn a_burst_beyond_the_queue_sheds_load_and_answers_every_request_once() {
+    let server = Server::start(&["--workers", "1", "--queue", "2"]);
+    let polo = Arc::new(std::fs::read(real_frame("cloD01158")).unwrap());
+    const BURST: usize = 12;
+    let barrier = Arc::new(Barrier::new(BURST));
+    let addr = server.addr;
+    let threads: Vec<_> = (0..BURST)
+        .map(|i| {
+            let (polo, barrier) = (polo.clone(), barrier.clone());
+            std::thread::spawn(move || {
+                let tag = format!("req-{i:02}.png");
+                barrier.wait();
+                (tag.clone(), http::post_form(addr, "/v1/classify", &[("depth", &tag, &polo)]))
+            })
+        })
+        .collect();
+    let (mut answered, mut shed) = (Vec::new(), Vec::new());
+    for t in threads {
+        let (tag, r) = t.join().unwrap();
+        match r.status {
+            200 => {
+                assert_eq!(r.json()["depth"], tag.as_str(), "the answer to this very request");
+                answered.push(tag);
+            }
+            503 => {
+                assert_eq!(r.header("retry-after"), Some("1"));
+                assert_eq!(r.json()["kind"], "queue_full");
+                shed.push(tag);
+            }
+            other => panic!("{tag}: status {other}: {}", r.text()),
+        }
+    }
+    assert!(!shed.is_empty(), "one worker and 2 slots cannot take {BURST} at once");
+    assert!(answered.len() >= 3, "the worker's job and the 2 queued ones: {answered:?}");
+    let mut all: Vec<String> = answered.iter().chain(&shed).cloned().collect();
+    all.sort();
+    all.dedup();
+    assert_eq!(all.len(), BURST, "every tag exactly once");
+    let metrics = http::get(server.addr, "/metrics").text();
+    let line = |series: &str| {
+        metrics.lines().find(|l| l.starts_with(series)).unwrap_or_else(|| panic!("{series}")).to_string()
+    };
+    assert_eq!(line("clothsort_requests_total{endpoint=\"classify\"}"), format!("clothsort_requests_total{{endpoint=\"classify\"}} {BURST}"));
+    assert_eq!(line("clothsort_errors_total{kind=\"queue_full\"}"), format!("clothsort_errors_total{{kind=\"queue_full\"}} {}", shed.len()));
+    assert_eq!(line("clothsort_jobs_completed_total"), format!("clothsort_jobs_completed_total {}", answered.len()));
+    assert_eq!(line("clothsort_queue_depth"), "clothsort_queue_depth 0");
+}
+
+#[test]
+fn oversize_bodies_413_late_answers_504_health_and_metrics() {
+    let server = Server::start(&["--workers", "1", "--max-body-mb", "1", "--max-pixels", "100000"]);
+    let big = vec![7u8; 3 << 20];
+    for expect in [true, false] {
+        let r = http::request(server.addr, "POST", "/v1/classify", None, &big, expect).unwrap();
+        assert_eq!(r.status, 413, "{}", r.text());
+        assert_eq!(r.json()["kind"], "too_large");
+    }
+    // A frame over --max-pixels: the CLI's limit error, as a 413.
+    let polo = std::fs::read(real_frame("cloD01158")).unwrap();
+    let r = http::post(server.addr, "/v1/classify", &polo);
+    assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (413, "limits"));
+    assert!(r.json()["error"].as_str().unwrap().contains("more than --max-pixels 100000"), "{}", r.text());
+
+    // A deadline too short for any frame: 504 at once, and the worker is free afterwards.
+    let frame = half_polo();
+    let t = Instant::now();
+    let r = http::post(server.addr, "/v1/classify?deadline_ms=1", &frame);
+    assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (504, "deadline"), "{}", r.text());
+    assert!(t.elapsed() < Duration::from_secs(30));
+    let r = http::post(server.addr, "/v1/classify", &frame);
+    assert_eq!(r.status, 200, "{}", r.text());
+
+    let h = http::get(server.addr, "/v1/health").json();
+    assert_eq!(h["status"], "ok");
+    assert_eq!(h["model"]["labels"], serde_json::json!(["jeans", "shirt", "towel"]));
+    assert_eq!(h["model"]["version"], clothsort::model::MODEL_VERSION);
+    assert_eq!(h["model"]["classifier"], "svm-rbf");
+    assert_eq!((h["backend"].as_str(), h["adapter"].is_null()), (Some("cpu"), true));
+    assert_eq!((h["workers"].as_u64(), h["queue_capacity"].as_u64()), (Some(1), Some(8)));
+    assert!(h["uptime_s"].as_f64().unwrap() > 0.0);
+    let m = http::get(server.addr, "/metrics");
+    assert!(m.header("content-type").unwrap().starts_with("text/plain; version=0.0.4"));
+    let text = m.text();
+    for expected in [
+        "clothsort_errors_total{kind=\"too_large\"} 2",
+        "clothsort_errors_total{kind=\"limits\"} 1",
+        "clothsort_errors_total{kind=\"deadline\"} 1",
+        "clothsort_requests_total{endpoint=\"classify\"} 5",
+        "clothsort_requests_total{endpoint=\"health\"} 1",
+        "clothsort_request_duration_seconds_count{endpoint=\"classify\"} 5",
+        "clothsort_request_duration_seconds_bucket{endpoint=\"classify\",le=\"+Inf\"} 5",
+        "# TYPE clothsort_request_duration_seconds histogram",
+        "clothsort_queue_capacity 8",
+        "clothsort_workers 1",
+    ] {
+        assert!(text.lines().any(|l| l == expected), "{expected} missing:\n{text}");
+    }
+}
+
+#[test]
+fn sigterm_answers_the_request_in_flight_then_exits() {
+    let mut server = Server::start(&["--workers", "1"]);
+    let polo = std::fs::read(real_frame("cloD01158")).unwrap();
+    let addr = server.addr;
+    let in_flight = std::thread::spawn(move || http::post(addr, "/v1/classify", &polo));
+    server.wait_health(|h| h["jobs_running"] == 1);
+    let pid = server.child.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let r = in_flight.join().unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = server.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "still running: {}", server.log());
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status:?}: {}", server.log());
+    let log = server.log();
+    assert!(log.contains("SIGTERM") && log.contains("answered every request in flight"), "{log}");
+    assert!(std::net::TcpStream::connect(addr).is_err(), "no longer listening");
+}
+
+#[test]
+fn bad_settings_fail_before_listening() {
+    for (args, needle) in [
+        (vec!["--queue", "0"], "--queue must be at least 1"),
+        (vec!["--workers", "0"], "--workers must be at least 1"),
+        (vec!["--listen", "nowhere"], "--listen nowhere"),
+    ] {
+        let out = Command::new(BIN)
+            .args(["serve", "--model", model().to_str().unwrap(), "--backend", "cpu"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{stderr}");
+    }
+    let out = Command::new(BIN).args(["serve", "--model", "no-such.model"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}
