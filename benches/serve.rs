@@ -80,9 +80,7 @@ fn polo_at(w: u32, h: u32) -> Vec<u8> {
         return std::fs::read(common::real_frame("cloD01158")).unwrap();
     }
     let (sw, sh) = img.dimensions();
-    let data = (0..w * h)
-        .map(|i| img.get_pixel((i % w) * sw / w, (i / w) * sh / h).0[0])
-        .collect();
+    let data = (0..w * h).map(|i| img.get_pixel((i % w) * sw / w, (i / w) * sh / h).0[0]).collect();
     common::png_l16(w, h, data)
 }
 

@@ -25,11 +25,11 @@ use std::time::{Duration, Instant};
 const BIN: &str = env!("CARGO_BIN_EXE_clothsort");
 const REAL: [&str; 3] = ["cloD01158", "cloD00023", "cloD02321"];
 
-/// A small model trained once for every test of this file: 3 categories x 2 items x 1
-/// configuration at 240x180, 8 codebook atoms.
+/// A small model trained once per run for every test of this file (3 categories x 2 items
+/// x 1 configuration at 240x180, 8 codebook atoms), kept in the target's test folder.
 fn model() -> &'static Path {
-    static MODEL: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
-    let (_, path) = MODEL.get_or_init(|| {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
         std::fs::create_dir_all(&data).unwrap();
@@ -53,11 +53,10 @@ fn model() -> &'static Path {
         let model =
             Model::train(&frames, Default::default(), &BlockSet::all(), &codebook, &classifier, 0)
                 .unwrap();
-        let path = dir.path().join("tiny.model");
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("serve-tiny.model");
         model.save(&path).unwrap();
-        (dir, path)
-    });
-    path
+        path
+    })
 }
 
 /// A running `clothsort serve`; killed when dropped.
@@ -71,7 +70,8 @@ impl Server {
     /// Starts the binary on `127.0.0.1:0` with the tiny model, on the CPU unless `extra`
     /// says otherwise, and waits for the address it prints.
     fn start(extra: &[&str]) -> Server {
-        let mut args = vec!["serve", "--model", model().to_str().unwrap(), "--listen", "127.0.0.1:0"];
+        let mut args =
+            vec!["serve", "--model", model().to_str().unwrap(), "--listen", "127.0.0.1:0"];
         if !extra.contains(&"--backend") {
             args.extend(["--backend", "cpu"]);
         }
@@ -139,8 +139,8 @@ fn cli_classify(dir: &Path, file: &str, args: &[&str]) -> Result<Value, String> 
     if out.status.success() {
         Ok(serde_json::from_slice(&out.stdout).unwrap())
     } else {
-        let line = stderr.lines().find(|l| !l.starts_with("note: ")).unwrap();
-        Err(line.strip_prefix("clothsort: error: ").unwrap().to_string())
+        let line = stderr.lines().find_map(|l| l.strip_prefix("clothsort: error: "));
+        Err(line.unwrap_or_else(|| panic!("no error line: {stderr}")).to_string())
     }
 }
 
@@ -236,10 +236,15 @@ fn corrupt_inputs_answer_400_with_the_cli_message_and_the_server_goes_on() {
     // A raw body is sniffed: junk of no known format, and no file name to go by.
     let v = http::post(server.addr, "/v1/classify", &junk).json();
     assert_eq!(v["kind"], "unsupported");
-    assert!(v["error"].as_str().unwrap().starts_with("unsupported file depth: unknown depth format"), "{v}");
+    assert!(
+        v["error"].as_str().unwrap().starts_with("unsupported file depth: unknown depth format"),
+        "{v}"
+    );
     // The CLI's parameter errors, by query.
     let polo = &real;
-    let cli = cli_classify(&data_dir(), "cloD01158.png", &["--depth-scale", "0"]).unwrap_err();
+    let cli =
+        cli_classify(&data_dir(), "cloD01158.png", &["--depth-scale", "0", "--backend", "cpu"])
+            .unwrap_err();
     let v = http::post(server.addr, "/v1/classify?depth_scale=0", polo);
     assert_eq!((v.status, v.json()["error"].as_str().unwrap()), (400, cli.as_str()));
     assert_eq!(v.json()["kind"], "parameter");
@@ -249,15 +254,33 @@ fn corrupt_inputs_answer_400_with_the_cli_message_and_the_server_goes_on() {
     }
     // A mask of the wrong size; a form without depth; an unknown field.
     let small = png_l8(10, 10, vec![2; 100]);
-    let r = http::post_form(server.addr, "/v1/classify", &[("depth", "p.png", polo), ("mask", "m.png", &small)]);
+    let r = http::post_form(
+        server.addr,
+        "/v1/classify",
+        &[("depth", "p.png", polo), ("mask", "m.png", &small)],
+    );
     assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "input"));
-    assert!(r.json()["error"].as_str().unwrap().contains("mask m.png is 10x10 but depth is 640x480"));
+    assert!(r.json()["error"]
+        .as_str()
+        .unwrap()
+        .contains("mask m.png is 10x10 but depth is 640x480"));
     let r = http::post_form(server.addr, "/v1/classify", &[("mask", "m.png", &small)]);
     assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "body"));
-    let r = http::post_form(server.addr, "/v1/classify", &[("depth", "p.png", polo), ("colour", "c", b"x")]);
+    let r = http::post_form(
+        server.addr,
+        "/v1/classify",
+        &[("depth", "p.png", polo), ("colour", "c", b"x")],
+    );
     assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (400, "body"));
-    let r = http::request(server.addr, "POST", "/v1/classify", Some("multipart/form-data; boundary=x"), b"garbage", false)
-        .unwrap();
+    let r = http::request(
+        server.addr,
+        "POST",
+        "/v1/classify",
+        Some("multipart/form-data; boundary=x"),
+        b"garbage",
+        false,
+    )
+    .unwrap();
     assert_eq!(r.status, 400, "{}", r.text());
     // Wrong routes and methods answer JSON too.
     assert_eq!(http::get(server.addr, "/v2/nothing").json()["kind"], "not_found");
@@ -307,18 +330,32 @@ fn a_burst_beyond_the_queue_sheds_load_and_answers_every_request_once() {
         }
     }
     assert!(!shed.is_empty(), "one worker and 2 slots cannot take {BURST} at once");
-    assert!(answered.len() >= 3, "the worker's job and the 2 queued ones: {answered:?}");
+    // The first two always find a free slot, whether or not the worker took one yet.
+    assert!(answered.len() >= 2, "the 2 queue slots were used: {answered:?}");
     let mut all: Vec<String> = answered.iter().chain(&shed).cloned().collect();
     all.sort();
     all.dedup();
     assert_eq!(all.len(), BURST, "every tag exactly once");
     let metrics = http::get(server.addr, "/metrics").text();
     let line = |series: &str| {
-        metrics.lines().find(|l| l.starts_with(series)).unwrap_or_else(|| panic!("{series}")).to_string()
+        metrics
+            .lines()
+            .find(|l| l.starts_with(series))
+            .unwrap_or_else(|| panic!("{series}"))
+            .to_string()
     };
-    assert_eq!(line("clothsort_requests_total{endpoint=\"classify\"}"), format!("clothsort_requests_total{{endpoint=\"classify\"}} {BURST}"));
-    assert_eq!(line("clothsort_errors_total{kind=\"queue_full\"}"), format!("clothsort_errors_total{{kind=\"queue_full\"}} {}", shed.len()));
-    assert_eq!(line("clothsort_jobs_completed_total"), format!("clothsort_jobs_completed_total {}", answered.len()));
+    assert_eq!(
+        line("clothsort_requests_total{endpoint=\"classify\"}"),
+        format!("clothsort_requests_total{{endpoint=\"classify\"}} {BURST}")
+    );
+    assert_eq!(
+        line("clothsort_errors_total{kind=\"queue_full\"}"),
+        format!("clothsort_errors_total{{kind=\"queue_full\"}} {}", shed.len())
+    );
+    assert_eq!(
+        line("clothsort_jobs_completed_total"),
+        format!("clothsort_jobs_completed_total {}", answered.len())
+    );
     assert_eq!(line("clothsort_queue_depth"), "clothsort_queue_depth 0");
 }
 
@@ -335,7 +372,11 @@ fn oversize_bodies_413_late_answers_504_health_and_metrics() {
     let polo = std::fs::read(real_frame("cloD01158")).unwrap();
     let r = http::post(server.addr, "/v1/classify", &polo);
     assert_eq!((r.status, r.json()["kind"].as_str().unwrap()), (413, "limits"));
-    assert!(r.json()["error"].as_str().unwrap().contains("more than --max-pixels 100000"), "{}", r.text());
+    assert!(
+        r.json()["error"].as_str().unwrap().contains("more than --max-pixels 100000"),
+        "{}",
+        r.text()
+    );
 
     // A deadline too short for any frame: 504 at once, and the worker is free afterwards.
     let frame = half_polo();

@@ -138,7 +138,10 @@ mod tests {
         assert_eq!((a.status, a.kind), (StatusCode::BAD_REQUEST, "decoding"));
         let e = Error::limits(format!("{} is 9x9 pixels", dir.join("depth").display()));
         let a = ApiError::from_pipeline(&e, dir);
-        assert_eq!((a.status, a.message.as_str()), (StatusCode::PAYLOAD_TOO_LARGE, "limit exceeded: depth is 9x9 pixels"));
+        assert_eq!(
+            (a.status, a.message.as_str()),
+            (StatusCode::PAYLOAD_TOO_LARGE, "limit exceeded: depth is 9x9 pixels")
+        );
     }
 
     #[test]

@@ -47,7 +47,8 @@ impl JobContext {
     /// Writes the upload into a fresh temporary folder under the client's names and runs
     /// `classify`'s own function on it, so answer and errors are the CLI's for that file.
     fn classify(&self, job: ClassifyJob) -> Outcome {
-        let read = DepthReadOptions { depth_scale_mm: job.depth_scale_mm, max_pixels: self.max_pixels };
+        let read =
+            DepthReadOptions { depth_scale_mm: job.depth_scale_mm, max_pixels: self.max_pixels };
         let dir = tempfile::Builder::new()
             .prefix("clothsort-serve-")
             .tempdir()

@@ -109,7 +109,13 @@ impl Metrics {
     }
 
     /// The whole exposition text.
-    pub fn render(&self, queue: &QueueStats, capacity: usize, workers: usize, uptime: Duration) -> String {
+    pub fn render(
+        &self,
+        queue: &QueueStats,
+        capacity: usize,
+        workers: usize,
+        uptime: Duration,
+    ) -> String {
         let mut out = String::new();
         out.push_str(
             "# HELP clothsort_requests_total HTTP requests answered, by endpoint.\n\
@@ -121,13 +127,18 @@ impl Metrics {
         }
         out.push_str("# HELP clothsort_errors_total Error answers, by kind.\n# TYPE clothsort_errors_total counter\n");
         for (kind, n) in ERROR_KINDS.iter().zip(&self.errors) {
-            let _ = writeln!(out, "clothsort_errors_total{{kind=\"{kind}\"}} {}", n.load(Ordering::Relaxed));
+            let _ = writeln!(
+                out,
+                "clothsort_errors_total{{kind=\"{kind}\"}} {}",
+                n.load(Ordering::Relaxed)
+            );
         }
         out.push_str(
             "# HELP clothsort_request_duration_seconds Time from request to answer, by endpoint.\n\
              # TYPE clothsort_request_duration_seconds histogram\n",
         );
-        let latency = self.latency.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+        let latency =
+            self.latency.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
         for (e, h) in Endpoint::ALL.iter().zip(latency.iter()) {
             let label = e.label();
             let mut cumulative = 0;
@@ -152,14 +163,24 @@ impl Metrics {
             ("queue_capacity", "gauge", "Queue slots (--queue).", capacity as u64),
             ("jobs_running", "gauge", "Jobs a worker is running.", load(&queue.running) as u64),
             ("workers", "gauge", "Worker threads.", workers as u64),
-            ("jobs_completed_total", "counter", "Jobs run to the end.", queue.completed.load(Ordering::Relaxed)),
+            (
+                "jobs_completed_total",
+                "counter",
+                "Jobs run to the end.",
+                queue.completed.load(Ordering::Relaxed),
+            ),
             (
                 "jobs_abandoned_total",
                 "counter",
                 "Jobs skipped because their caller stopped waiting.",
                 queue.abandoned.load(Ordering::Relaxed),
             ),
-            ("jobs_panicked_total", "counter", "Jobs that panicked (answered 500).", queue.panicked.load(Ordering::Relaxed)),
+            (
+                "jobs_panicked_total",
+                "counter",
+                "Jobs that panicked (answered 500).",
+                queue.panicked.load(Ordering::Relaxed),
+            ),
         ];
         for (name, kind, help, value) in gauges {
             let _ = writeln!(out, "# HELP clothsort_{name} {help}\n# TYPE clothsort_{name} {kind}\nclothsort_{name} {value}");
@@ -205,10 +226,16 @@ mod tests {
             sample(&text, &format!("clothsort_request_duration_seconds_bucket{{endpoint=\"classify\",le=\"{le}\"}}"))
         };
         // Cumulative: 3 ms in the first bucket, 70 ms by 0.1 s, 60 s only in +Inf.
-        assert_eq!([bucket("0.005"), bucket("0.05"), bucket("0.1"), bucket("30"), bucket("+Inf")], [1.0, 1.0, 2.0, 2.0, 3.0]);
+        assert_eq!(
+            [bucket("0.005"), bucket("0.05"), bucket("0.1"), bucket("30"), bucket("+Inf")],
+            [1.0, 1.0, 2.0, 2.0, 3.0]
+        );
         let sum = sample(&text, "clothsort_request_duration_seconds_sum{endpoint=\"classify\"}");
         assert!((sum - 60.073).abs() < 1e-9, "{sum}");
-        assert_eq!(sample(&text, "clothsort_request_duration_seconds_count{endpoint=\"classify\"}"), 3.0);
+        assert_eq!(
+            sample(&text, "clothsort_request_duration_seconds_count{endpoint=\"classify\"}"),
+            3.0
+        );
         assert_eq!(sample(&text, "clothsort_queue_depth"), 2.0);
         assert_eq!(sample(&text, "clothsort_queue_capacity"), 8.0);
         // Every sample belongs to a family declared just before with HELP and TYPE.
@@ -221,7 +248,10 @@ mod tests {
             } else if !line.starts_with("# HELP ") {
                 let name = line.split(['{', ' ']).next().unwrap();
                 let family = declared.last().expect("a TYPE line first");
-                let base = name.trim_end_matches("_bucket").trim_end_matches("_sum").trim_end_matches("_count");
+                let base = name
+                    .trim_end_matches("_bucket")
+                    .trim_end_matches("_sum")
+                    .trim_end_matches("_count");
                 assert!(name == family || base == family, "{line} after TYPE {family}");
                 let value = line.rsplit(' ').next().unwrap();
                 assert!(value.parse::<f64>().is_ok(), "{line}");

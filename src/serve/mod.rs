@@ -23,9 +23,9 @@ pub use answer::ApiError;
 pub use jobs::{ClassifyJob, Job, JobContext};
 pub use metrics::{Endpoint, Metrics};
 pub use queue::{Finished, JobQueue, Outcome, QueueStats, Refused};
+pub use routes::router;
 pub use state::{AppState, ServeConfig};
 pub use upload::{read_upload, safe_name, Upload, UploadPart};
-pub use routes::router;
 
 use crate::error::{Error, Result};
 use std::sync::Arc;

@@ -120,7 +120,8 @@ impl<J: Send + 'static> JobQueue<J> {
     /// Takes no new job, lets the workers finish the queued ones and waits for them.
     pub fn shut_down(&self) {
         drop(self.sender.lock().unwrap_or_else(PoisonError::into_inner).take());
-        let handles = std::mem::take(&mut *self.workers.lock().unwrap_or_else(PoisonError::into_inner));
+        let handles =
+            std::mem::take(&mut *self.workers.lock().unwrap_or_else(PoisonError::into_inner));
         for h in handles {
             // A worker never panics outside catch_unwind; if one did, there is nothing
             // left to stop.
@@ -145,7 +146,11 @@ impl<J: Send + 'static> JobQueue<J> {
 }
 
 /// A worker's loop: take a job, run it unless abandoned, answer; until the queue closes.
-fn work<J>(receiver: &Mutex<Receiver<Envelope<J>>>, run: &dyn Fn(J) -> Outcome, stats: &QueueStats) {
+fn work<J>(
+    receiver: &Mutex<Receiver<Envelope<J>>>,
+    run: &dyn Fn(J) -> Outcome,
+    stats: &QueueStats,
+) {
     loop {
         // The lock is held while waiting, so idle workers queue on the mutex instead.
         let next = receiver.lock().unwrap_or_else(PoisonError::into_inner).recv();
@@ -163,11 +168,8 @@ fn work<J>(receiver: &Mutex<Receiver<Envelope<J>>>, run: &dyn Fn(J) -> Outcome, 
         });
         stats.running.fetch_sub(1, Ordering::SeqCst);
         stats.completed.fetch_add(1, Ordering::Relaxed);
-        let finished = Finished {
-            outcome,
-            queue_ms: ms(started - queued),
-            compute_ms: ms(started.elapsed()),
-        };
+        let finished =
+            Finished { outcome, queue_ms: ms(started - queued), compute_ms: ms(started.elapsed()) };
         // The caller may have given up meanwhile (deadline): then nobody reads this.
         let _ = reply.send(finished);
     }

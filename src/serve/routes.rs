@@ -29,7 +29,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/v1/classify", post(classify))
         .route("/v1/health", get(health))
         .route("/metrics", get(metrics))
-        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint") })
+        .fallback(|| async {
+            ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint")
+        })
         .method_not_allowed_fallback(|| async {
             ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method", "method not allowed here")
         })
@@ -71,7 +73,8 @@ async fn classify_answer(state: &AppState, req: Request) -> Result<serde_json::V
         None => state.deadline,
     };
     let upload = read_upload(req, state.max_body_bytes).await?;
-    let job = Job::Classify(ClassifyJob { upload, depth_scale_mm: query.depth_scale.unwrap_or(1.0) });
+    let job =
+        Job::Classify(ClassifyJob { upload, depth_scale_mm: query.depth_scale.unwrap_or(1.0) });
     let answer = state.queue.submit(job).map_err(|r| match r {
         Refused::Full => ApiError::queue_full(state.queue.capacity()),
         Refused::Closed => ApiError::shutting_down(),

@@ -57,11 +57,10 @@ pub async fn read_upload(req: Request, limit: usize) -> Result<Upload, ApiError>
     if declared.and_then(|v| v.parse::<u64>().ok()).is_some_and(|n| n > limit as u64) {
         return Err(ApiError::too_large(limit));
     }
-    let multipart = req
-        .headers()
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|t| t.trim_start().to_ascii_lowercase().starts_with("multipart/form-data"));
+    let multipart =
+        req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|t| {
+            t.trim_start().to_ascii_lowercase().starts_with("multipart/form-data")
+        });
     if !multipart {
         let bytes = Bytes::from_request(req, &()).await.map_err(|r| match r.status() {
             StatusCode::PAYLOAD_TOO_LARGE => ApiError::too_large(limit),
@@ -69,7 +68,8 @@ pub async fn read_upload(req: Request, limit: usize) -> Result<Upload, ApiError>
         })?;
         return Ok(Upload { depth: UploadPart { name: "depth".into(), bytes }, mask: None });
     }
-    let mut form = Multipart::from_request(req, &()).await.map_err(|r| ApiError::body(r.body_text()))?;
+    let mut form =
+        Multipart::from_request(req, &()).await.map_err(|r| ApiError::body(r.body_text()))?;
     let (mut depth, mut mask) = (None, None);
     loop {
         let field = form.next_field().await.map_err(|e| multipart_error(&e, limit))?;

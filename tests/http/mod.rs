@@ -25,8 +25,9 @@ impl Response {
     }
 
     pub fn json(&self) -> serde_json::Value {
-        serde_json::from_slice(&self.body)
-            .unwrap_or_else(|e| panic!("status {}: body is not JSON ({e}): {}", self.status, self.text()))
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| {
+            panic!("status {}: body is not JSON ({e}): {}", self.status, self.text())
+        })
     }
 }
 
@@ -65,7 +66,11 @@ pub fn request(
     // A server may answer before reading everything (413): then the write fails, and the
     // answer is still there to read.
     let _ = stream.write_all(body);
-    let (status, rest) = if pending.is_empty() { read_head(&mut stream)? } else { parse_head(&mut stream, pending)? };
+    let (status, rest) = if pending.is_empty() {
+        read_head(&mut stream)?
+    } else {
+        parse_head(&mut stream, pending)?
+    };
     finish(&mut stream, status, rest)
 }
 
@@ -104,7 +109,11 @@ fn parse_head(stream: &mut TcpStream, mut buf: Vec<u8>) -> std::io::Result<(Head
     }
 }
 
-fn finish(stream: &mut TcpStream, (status, headers): Head, mut body: Vec<u8>) -> std::io::Result<Response> {
+fn finish(
+    stream: &mut TcpStream,
+    (status, headers): Head,
+    mut body: Vec<u8>,
+) -> std::io::Result<Response> {
     let length = headers
         .iter()
         .find(|(k, _)| k.eq_ignore_ascii_case("content-length"))
@@ -135,7 +144,8 @@ pub fn get(addr: SocketAddr, target: &str) -> Response {
 
 /// `POST target` with a raw body.
 pub fn post(addr: SocketAddr, target: &str, body: &[u8]) -> Response {
-    request(addr, "POST", target, Some("application/octet-stream"), body, false).expect("POST answered")
+    request(addr, "POST", target, Some("application/octet-stream"), body, false)
+        .expect("POST answered")
 }
 
 /// `POST target` with a `multipart/form-data` body of `(field, file name, bytes)` parts.
