@@ -440,6 +440,33 @@ fn sigterm_answers_the_request_in_flight_then_exits() {
 }
 
 #[test]
+fn the_gpu_backend_serves_what_classify_gives_on_it() {
+    if let Err(e) = Backend::open(clothsort::backend::BackendChoice::Gpu) {
+        eprintln!("note: skipping the GPU serve test: {e}");
+        return;
+    }
+    // One worker owns the device, whatever --workers says.
+    let server = Server::start(&["--backend", "gpu", "--workers", "4"]);
+    let h = http::get(server.addr, "/v1/health").json();
+    assert_eq!((h["backend"].as_str(), h["workers"].as_u64()), (Some("gpu"), Some(1)));
+    assert!(h["adapter"].is_string(), "{h}");
+    let file = "cloD01158.png";
+    let cli = cli_classify(&data_dir(), file, &["--backend", "gpu"]).unwrap();
+    let served =
+        http::post(server.addr, "/v1/classify", &std::fs::read(real_frame("cloD01158")).unwrap());
+    assert_eq!(served.status, 200, "{}", served.text());
+    let served = served.json();
+    for key in ["category", "backend", "adapter"] {
+        assert_eq!(served[key], cli[key], "{key}");
+    }
+    // Device reductions may round differently between runs: scores to 1e-4.
+    for (label, score) in cli["scores"].as_object().unwrap() {
+        let (a, b) = (score.as_f64().unwrap(), served["scores"][label].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "{label}: {a} vs {b}");
+    }
+}
+
+#[test]
 fn bad_settings_fail_before_listening() {
     for (args, needle) in [
         (vec!["--queue", "0"], "--queue must be at least 1"),

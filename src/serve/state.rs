@@ -127,7 +127,10 @@ impl AppState {
             h["model"]["path"].as_str().unwrap_or("?"),
             h["model"]["classifier"].as_str().unwrap_or("?"),
             h["model"]["blocks"].as_str().unwrap_or("?"),
-            h["model"]["labels"].as_array().map_or(0, Vec::len),
+            h["model"]["labels"]
+                .as_array()
+                .map(|l| l.iter().filter_map(Value::as_str).collect::<Vec<_>>().join(","))
+                .unwrap_or_default(),
             h["backend"].as_str().unwrap_or("?"),
             h["adapter"].as_str().map(|a| format!(" ({a})")).unwrap_or_default(),
             self.queue.workers(),
