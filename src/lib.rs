@@ -21,6 +21,7 @@ pub mod plot;
 pub mod recogniser;
 pub mod report;
 pub mod scaler;
+pub mod serve;
 pub mod sorting;
 pub mod synth;
 pub mod viz;

@@ -14,10 +14,12 @@ use std::path::{Path, PathBuf};
 
 mod experiments;
 mod learn;
+mod serve;
 mod sort;
 mod synth;
 pub use experiments::ExperimentsArgs;
-pub use learn::{classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use serve::ServeArgs;
 pub use sort::{SortSceneArgs, SortSimArgs};
 pub use synth::SynthArgs;
 
@@ -53,6 +55,8 @@ pub enum Command {
     SortScene(SortSceneArgs),
     /// The sorting loop on generated piles: Table IV, segmentation IoU, grasp success.
     SortSim(SortSimArgs),
+    /// Answers classification requests over HTTP with a model loaded once (see README).
+    Serve(ServeArgs),
 }
 
 #[derive(Args, Debug)]
@@ -148,6 +152,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiments(a) => experiments::experiments_command(&a),
         Command::SortScene(a) => sort::sort_scene_command(&a),
         Command::SortSim(a) => sort::sort_sim_command(&a),
+        Command::Serve(a) => serve::serve_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())
