@@ -441,10 +441,7 @@ fn sigterm_answers_the_request_in_flight_then_exits() {
 
 #[test]
 fn the_gpu_backend_serves_what_classify_gives_on_it() {
-    if let Err(e) = Backend::open(clothsort::backend::BackendChoice::Gpu) {
-        eprintln!("note: skipping the GPU serve test: {e}");
-        return;
-    }
+    let Some(_) = gpu_or_skip() else { return };
     // One worker owns the device, whatever --workers says.
     let server = Server::start(&["--backend", "gpu", "--workers", "4"]);
     let h = http::get(server.addr, "/v1/health").json();
@@ -464,6 +461,57 @@ fn the_gpu_backend_serves_what_classify_gives_on_it() {
         let (a, b) = (score.as_f64().unwrap(), served["scores"][label].as_f64().unwrap());
         assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "{label}: {a} vs {b}");
     }
+}
+
+/// `/v1/sort-scene` answers what `sort-scene --json` prints for the same pile, and refuses a
+/// query it does not know.
+#[test]
+fn sort_scene_answers_what_the_cli_prints() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("piles");
+    let o = Command::new(BIN)
+        .args(["synth", "--scene", "pile", "--garments", "3", "--piles", "1", "--width", "320"])
+        .args(["--height", "240", "--categories", "shirt,jeans,towel", "--items-per-class", "3"])
+        .args(["--item-offset", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let file = "pile_00_depth.png";
+    let stereo = out.join("stereo");
+    let o = Command::new(BIN)
+        .current_dir(&stereo)
+        .args(["sort-scene", file, "--model", model().to_str().unwrap(), "--json"])
+        .args(["--depth-scale", "0.1", "--backend", "cpu", "--sensor", "xtion"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cli: Value = serde_json::from_slice(&o.stdout).unwrap();
+
+    let server = Server::start(&[]);
+    let bytes = std::fs::read(stereo.join(file)).unwrap();
+    let target = "/v1/sort-scene?depth_scale=0.1&sensor=xtion";
+    let served = http::post_form(server.addr, target, &[("depth", file, &bytes)]);
+    assert_eq!(served.status, 200, "{}", served.text());
+    let served = served.json();
+    for key in ["depth", "width", "height", "segments", "target", "category", "scores", "grasps"] {
+        assert_eq!(served[key], cli[key], "{key}");
+    }
+    assert!(served["target"].is_u64() && !served["grasps"].as_array().unwrap().is_empty());
+    assert!(served["compute_ms"].as_f64().unwrap() > 0.0 && served["queue_ms"].is_f64());
+    let timings =
+        |v: &Value| v["timings_ms"].as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+    assert_eq!(timings(&served), timings(&cli));
+
+    for bad in ["/v1/sort-scene?sensor=kinect", "/v1/sort-scene?k=5", "/v1/sort-scene?fx=-1"] {
+        let r = http::post(server.addr, bad, &bytes);
+        assert_eq!(r.status, 400, "{bad}: {}", r.text());
+        assert!(!r.json()["error"].as_str().unwrap().is_empty());
+    }
+    let r = http::post(server.addr, "/v1/sort-scene", b"not a depth map");
+    assert_eq!(r.status, 400, "{}", r.text());
+    let metrics = http::get(server.addr, "/metrics").text();
+    assert!(metrics.contains("clothsort_requests_total{endpoint=\"sort_scene\"} 5"), "{metrics}");
 }
 
 #[test]

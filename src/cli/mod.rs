@@ -20,7 +20,10 @@ mod synth;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
 pub use serve::ServeArgs;
-pub use sort::{SortSceneArgs, SortSimArgs};
+pub use sort::{
+    scene_json, sort_scene_file, CameraArgs, CameraSensor, SortParamArgs, SortSceneArgs,
+    SortSimArgs,
+};
 pub use synth::SynthArgs;
 
 #[derive(Parser, Debug)]

@@ -1,5 +1,6 @@
 //! `clothsort serve`: the command-line face of [`crate::serve`].
 
+use super::SortParamArgs;
 use crate::backend::BackendChoice;
 use crate::error::{Error, Result};
 use crate::io::DEFAULT_MAX_PIXELS;
@@ -34,6 +35,9 @@ pub struct ServeArgs {
     /// Refuse frames with more pixels than this (413).
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// `/v1/sort-scene`'s parameters, as `sort-scene` takes them.
+    #[command(flatten)]
+    pub sort: SortParamArgs,
 }
 
 pub fn serve_command(a: &ServeArgs) -> Result<()> {
@@ -50,5 +54,6 @@ pub fn serve_command(a: &ServeArgs) -> Result<()> {
         max_body_bytes,
         deadline: Duration::from_millis(a.deadline_ms),
         max_pixels: a.max_pixels,
+        sort: a.sort.params()?,
     })
 }

@@ -8,11 +8,13 @@ use crate::params::CheckedParams;
 use crate::recogniser::Recogniser;
 use crate::sorting::{sort_scene, SceneInput, SceneResult, SortParams};
 use clap::{Args, ValueEnum};
+use kernels_ref::grid::Grid;
 use kernels_ref::plane::Intrinsics;
 use std::path::{Path, PathBuf};
 
 /// Which sensor's default intrinsics apply when `--fx ...` are not given.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum CameraSensor {
     /// The generator's camera (58 degree horizontal field of view), scaled to the frame.
     Stereo,
@@ -144,21 +146,17 @@ pub struct SortSceneArgs {
 
 pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
     let sort = a.sort.params()?;
-    let model = Model::load(&a.model)?;
+    let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.backend)?)?;
     let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
-    let depth = read_depth(&a.depth, &read)?;
-    let (w, h) = (depth.width(), depth.height());
-    let area = match &a.mask_table {
-        Some(m) => Some(read_mask(m, w, h, a.max_pixels)?.map(|&v| v != 0)),
-        None => None,
-    };
-    let mut feature_params = model.feature_params.clone();
-    feature_params.camera = Some(a.camera.intrinsics(w, h, feature_params.camera)?);
-    let params: CheckedParams = feature_params.check()?;
-    let recogniser = Recogniser::new(model, Backend::open(a.backend)?)?;
-    let input = SceneInput { depth: &depth, table_area: area.as_ref() };
-    let result =
-        sort_scene(&recogniser, &params, &sort, &input).map_err(|e| e.in_file(&a.depth))?;
+    let (depth, result) = sort_scene_file(
+        &recogniser,
+        &sort,
+        &a.camera,
+        &a.depth,
+        a.mask_table.as_deref(),
+        &read,
+        &a.depth,
+    )?;
     if let Some(path) = &a.viz {
         crate::sorting::viz::write_scene_png(path, &depth, &result)?;
     }
@@ -168,6 +166,32 @@ pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
         print_summary(&a.depth, &result);
     }
     Ok(())
+}
+
+/// `sort-scene` on one depth file (and an optional table mask): what the command and
+/// `serve`'s `/v1/sort-scene` both run. Errors name the file as `shown_as`. Returns the depth
+/// (mm) read, for a picture, and the result.
+pub fn sort_scene_file(
+    recogniser: &Recogniser,
+    sort: &SortParams,
+    camera: &CameraArgs,
+    depth_path: &Path,
+    mask_table: Option<&Path>,
+    read: &DepthReadOptions,
+    shown_as: &Path,
+) -> Result<(Grid<f32>, SceneResult)> {
+    let depth = read_depth(depth_path, read)?;
+    let (w, h) = (depth.width(), depth.height());
+    let area = match mask_table {
+        Some(m) => Some(read_mask(m, w, h, read.max_pixels)?.map(|&v| v != 0)),
+        None => None,
+    };
+    let mut feature_params = recogniser.model().feature_params.clone();
+    feature_params.camera = Some(camera.intrinsics(w, h, feature_params.camera)?);
+    let params: CheckedParams = feature_params.check()?;
+    let input = SceneInput { depth: &depth, table_area: area.as_ref() };
+    let result = sort_scene(recogniser, &params, sort, &input).map_err(|e| e.in_file(shown_as))?;
+    Ok((depth, result))
 }
 
 /// The JSON of one result: the scene, with the timings as an object.

@@ -13,6 +13,7 @@ use std::time::Duration;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Endpoint {
     Classify,
+    SortScene,
     Health,
     Metrics,
     /// Any other path (answered 404).
@@ -21,13 +22,19 @@ pub enum Endpoint {
 
 impl Endpoint {
     /// Every endpoint, in the order the metrics list them.
-    pub const ALL: [Endpoint; 4] =
-        [Endpoint::Classify, Endpoint::Health, Endpoint::Metrics, Endpoint::Other];
+    pub const ALL: [Endpoint; 5] = [
+        Endpoint::Classify,
+        Endpoint::SortScene,
+        Endpoint::Health,
+        Endpoint::Metrics,
+        Endpoint::Other,
+    ];
 
     /// The endpoint of a request path.
     pub fn of_path(path: &str) -> Endpoint {
         match path {
             "/v1/classify" => Endpoint::Classify,
+            "/v1/sort-scene" => Endpoint::SortScene,
             "/v1/health" => Endpoint::Health,
             "/metrics" => Endpoint::Metrics,
             _ => Endpoint::Other,
@@ -38,6 +45,7 @@ impl Endpoint {
     pub fn label(self) -> &'static str {
         match self {
             Endpoint::Classify => "classify",
+            Endpoint::SortScene => "sort_scene",
             Endpoint::Health => "health",
             Endpoint::Metrics => "metrics",
             Endpoint::Other => "other",

@@ -3,15 +3,19 @@
 //! - `POST /v1/classify[?depth_scale=MM][&deadline_ms=D]`: one frame (raw body, or
 //!   multipart `depth` + `mask`) → `classify`'s JSON line plus `queue_ms`, `compute_ms`.
 //!   `deadline_ms` can only shorten the server's `--deadline-ms`.
+//! - `POST /v1/sort-scene[?depth_scale=MM][&sensor=stereo|xtion][&fx=&fy=&cx=&cy=]
+//!   [&deadline_ms=D]`: one pile frame (raw body, or multipart `depth` + `mask`, the mask
+//!   being the table's area) → `sort-scene --json`'s object plus `queue_ms`, `compute_ms`.
 //! - `GET /v1/health`: model, backend, workers, queue, uptime.
 //! - `GET /metrics`: Prometheus text.
 
 use super::answer::{ApiError, ErrorKind};
-use super::jobs::{ClassifyJob, Job};
+use super::jobs::{ClassifyJob, Job, SortSceneJob};
 use super::metrics::Endpoint;
 use super::queue::Refused;
 use super::state::AppState;
-use super::upload::read_upload;
+use super::upload::{read_upload, Upload};
+use crate::cli::{CameraArgs, CameraSensor};
 use axum::extract::{DefaultBodyLimit, Query, Request, State};
 use axum::http::{header, StatusCode};
 use axum::middleware::{self, Next};
@@ -27,6 +31,7 @@ pub fn router(state: Arc<AppState>) -> Router {
     let limit = state.max_body_bytes;
     Router::new()
         .route("/v1/classify", post(classify))
+        .route("/v1/sort-scene", post(sort_scene))
         .route("/v1/health", get(health))
         .route("/metrics", get(metrics))
         .fallback(|| async {
@@ -57,24 +62,64 @@ struct ClassifyQuery {
     deadline_ms: Option<u64>,
 }
 
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SortSceneQuery {
+    depth_scale: Option<f32>,
+    deadline_ms: Option<u64>,
+    sensor: Option<CameraSensor>,
+    fx: Option<f64>,
+    fy: Option<f64>,
+    cx: Option<f64>,
+    cy: Option<f64>,
+}
+
 async fn classify(State(state): State<Arc<AppState>>, req: Request) -> Response {
-    match classify_answer(&state, req).await {
+    let answer = queued(&state, req, |q: ClassifyQuery, upload| {
+        let depth_scale_mm = q.depth_scale.unwrap_or(1.0);
+        (q.deadline_ms, Job::Classify(ClassifyJob { upload, depth_scale_mm }))
+    });
+    respond(answer.await)
+}
+
+async fn sort_scene(State(state): State<Arc<AppState>>, req: Request) -> Response {
+    let answer = queued(&state, req, |q: SortSceneQuery, upload| {
+        let camera = CameraArgs {
+            sensor: q.sensor.unwrap_or(CameraSensor::Stereo),
+            fx: q.fx,
+            fy: q.fy,
+            cx: q.cx,
+            cy: q.cy,
+        };
+        let depth_scale_mm = q.depth_scale.unwrap_or(1.0);
+        (q.deadline_ms, Job::SortScene(SortSceneJob { upload, depth_scale_mm, camera }))
+    });
+    respond(answer.await)
+}
+
+fn respond(answer: Result<serde_json::Value, ApiError>) -> Response {
+    match answer {
         Ok(v) => Json(v).into_response(),
         Err(e) => e.into_response(),
     }
 }
 
-async fn classify_answer(state: &AppState, req: Request) -> Result<serde_json::Value, ApiError> {
-    let Query(query) = Query::<ClassifyQuery>::try_from_uri(req.uri())
-        .map_err(|r| ApiError::parameter(r.body_text()))?;
-    let deadline = match query.deadline_ms {
+/// Parses the query `Q`, reads the upload, queues the job `make` builds from them, and waits
+/// for its answer within the deadline (the query's `deadline_ms` can only shorten it).
+async fn queued<Q: serde::de::DeserializeOwned>(
+    state: &AppState,
+    req: Request,
+    make: impl FnOnce(Q, Upload) -> (Option<u64>, Job),
+) -> Result<serde_json::Value, ApiError> {
+    let Query(query) =
+        Query::<Q>::try_from_uri(req.uri()).map_err(|r| ApiError::parameter(r.body_text()))?;
+    let upload = read_upload(req, state.max_body_bytes).await?;
+    let (deadline_ms, job) = make(query, upload);
+    let deadline = match deadline_ms {
         Some(0) => return Err(ApiError::parameter("deadline_ms must be at least 1")),
         Some(ms) => state.deadline.min(Duration::from_millis(ms)),
         None => state.deadline,
     };
-    let upload = read_upload(req, state.max_body_bytes).await?;
-    let job =
-        Job::Classify(ClassifyJob { upload, depth_scale_mm: query.depth_scale.unwrap_or(1.0) });
     let answer = state.queue.submit(job).map_err(|r| match r {
         Refused::Full => ApiError::queue_full(state.queue.capacity()),
         Refused::Closed => ApiError::shutting_down(),

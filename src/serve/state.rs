@@ -7,6 +7,7 @@ use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::model::{Model, MODEL_VERSION};
 use crate::recogniser::Recogniser;
+use crate::sorting::SortParams;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -28,6 +29,8 @@ pub struct ServeConfig {
     pub deadline: Duration,
     /// Frames with more pixels are refused (413) before decoding.
     pub max_pixels: u64,
+    /// `/v1/sort-scene`'s segmentation, occlusion and grasp parameters.
+    pub sort: SortParams,
 }
 
 impl ServeConfig {
@@ -95,6 +98,7 @@ impl AppState {
         let context = JobContext {
             recogniser: Arc::new(Recogniser::new(model, backend)?),
             params,
+            sort: config.sort.clone(),
             max_pixels: config.max_pixels,
         };
         let queue = JobQueue::start(workers, config.queue, move |job| context.run(job))
