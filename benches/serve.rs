@@ -140,7 +140,11 @@ fn bench(model: &Path, backend: &str, name: &str, frame: &[u8], requests: usize,
     let per_client = requests.div_ceil(workers);
     std::thread::scope(|s| {
         for _ in 0..workers {
-            s.spawn(|| (0..per_client).for_each(|_| drop(post_ok(server.addr, frame))));
+            s.spawn(|| {
+                for _ in 0..per_client {
+                    post_ok(server.addr, frame);
+                }
+            });
         }
     });
     let throughput = (per_client * workers) as f64 / t.elapsed().as_secs_f64();
@@ -149,25 +153,32 @@ fn bench(model: &Path, backend: &str, name: &str, frame: &[u8], requests: usize,
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("frame.png");
     std::fs::write(&file, frame).unwrap();
-    let mut cold_ms: Vec<f64> = (0..cold)
-        .map(|_| {
-            let t = Instant::now();
-            let out = Command::new(BIN)
-                .args(["classify", "--model", model.to_str().unwrap(), "--backend", backend])
-                .arg(&file)
-                .output()
-                .unwrap();
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    cold_ms.sort_by(f64::total_cmp);
-    let (p50, cold50) = (percentile(&warm, 0.5), percentile(&cold_ms, 0.5));
+    // A fresh process per frame, on this backend and on the default (`auto`) one.
+    let cold_p50 = |backend: Option<&str>| {
+        let mut ms: Vec<f64> = (0..cold)
+            .map(|_| {
+                let t = Instant::now();
+                let mut c = Command::new(BIN);
+                c.args(["classify", "--model", model.to_str().unwrap()]).arg(&file);
+                if let Some(b) = backend {
+                    c.args(["--backend", b]);
+                }
+                let out = c.output().unwrap();
+                assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        percentile(&ms, 0.5)
+    };
+    let (p50, cold50, auto50) = (percentile(&warm, 0.5), cold_p50(Some(backend)), cold_p50(None));
     println!(
         "{backend:<4} {name:<10} warm p50 {p50:8.1} ms  p99 {:8.1} ms  {throughput:6.2} frames/s \
-         ({workers} workers)  | cold classify p50 {cold50:8.1} ms  | cold / warm {:5.2}x",
+         ({workers} workers)  | cold classify p50: {backend} {cold50:8.1} ms ({:5.2}x), auto \
+         {auto50:8.1} ms ({:5.2}x)",
         percentile(&warm, 0.99),
-        cold50 / p50
+        cold50 / p50,
+        auto50 / p50
     );
 }
 
