@@ -15,14 +15,7 @@ mod common;
 #[path = "../tests/http/mod.rs"]
 mod http;
 
-use clothsort::backend::Backend;
-use clothsort::classifier::choice::ClassifierSettings;
-use clothsort::dataset::load_frames;
-use clothsort::fusion::{BlockSet, CodebookSettings};
-use clothsort::io::Manifest;
-use clothsort::model::Model;
-use clothsort::params::CheckedParams;
-use clothsort::synth::{synthesize, Sensor, SynthParams};
+use clothsort::synth::{Sensor, SynthParams};
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -36,8 +29,6 @@ fn env_count(name: &str, default: usize) -> usize {
 }
 
 fn train_model(dir: &Path) -> PathBuf {
-    let data = dir.join("data");
-    std::fs::create_dir_all(&data).unwrap();
     let p = SynthParams {
         categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
         items_per_class: 2,
@@ -46,31 +37,8 @@ fn train_model(dir: &Path) -> PathBuf {
         seed: 3,
         ..SynthParams::default()
     };
-    let s = synthesize(&p.check().unwrap(), &data, false).unwrap();
-    let m = Manifest::read(&s.manifest).unwrap();
-    let frames = load_frames(
-        &m,
-        &data,
-        &dir.join("cache"),
-        &CheckedParams::default(),
-        &Backend::cpu(),
-        2,
-        1 << 26,
-    )
-    .unwrap();
-    let codebook = CodebookSettings { atoms: 64, sample: 20_000, ..CodebookSettings::default() };
-    let model = Model::train(
-        &frames,
-        Default::default(),
-        &BlockSet::all(),
-        &codebook,
-        &ClassifierSettings::default(),
-        0,
-    )
-    .unwrap();
-    let path = dir.join("bench.model");
-    model.save(&path).unwrap();
-    path
+    let (_, frames) = common::synth_frames(dir, &p);
+    common::save_model(&frames, "B,L,S,T", 64, &dir.join("bench.model"))
 }
 
 /// The polo, scaled (nearest neighbour) to `w x h`.

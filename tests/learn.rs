@@ -4,13 +4,11 @@ mod common;
 
 use clothsort::backend::Backend;
 use clothsort::classifier::choice::ClassifierSettings;
-use clothsort::dataset::{load_frames, read_feature_table, FrameRecord};
+use clothsort::dataset::{read_feature_table, FrameRecord};
 use clothsort::eval::{evaluate_frames, evaluate_table, EvalSettings};
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::io::Manifest;
 use clothsort::model::Model;
-use clothsort::params::CheckedParams;
-use clothsort::synth::{synthesize, Sensor, SynthParams};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -22,30 +20,7 @@ fn tabular(name: &str) -> PathBuf {
 
 /// A tiny synthetic dataset: 3 categories x 3 items x 2 configurations at 320x240.
 fn tiny_dataset(dir: &Path) -> (PathBuf, Vec<FrameRecord>) {
-    let data = dir.join("data");
-    std::fs::create_dir_all(&data).unwrap();
-    let p = SynthParams {
-        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
-        items_per_class: 3,
-        configs_per_item: 2,
-        width: 320,
-        height: 240,
-        sensors: vec![Sensor::Stereo],
-        seed: 2,
-    };
-    let s = synthesize(&p.check().unwrap(), &data, false).unwrap();
-    let m = Manifest::read(&s.manifest).unwrap();
-    let frames = load_frames(
-        &m,
-        &data,
-        &dir.join("cache"),
-        &CheckedParams::default(),
-        &Backend::cpu(),
-        2,
-        1 << 24,
-    )
-    .unwrap();
-    (s.manifest, frames)
+    common::synth_frames(dir, &common::tiny_synth_params())
 }
 
 fn small_codebook() -> CodebookSettings {

@@ -5,14 +5,7 @@
 mod common;
 mod http;
 
-use clothsort::backend::Backend;
-use clothsort::classifier::choice::ClassifierSettings;
-use clothsort::dataset::load_frames;
-use clothsort::fusion::{BlockSet, CodebookSettings};
-use clothsort::io::Manifest;
-use clothsort::model::Model;
-use clothsort::params::CheckedParams;
-use clothsort::synth::{synthesize, Sensor, SynthParams};
+use clothsort::synth::{Sensor, SynthParams};
 use common::*;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -31,8 +24,6 @@ fn model() -> &'static Path {
     static MODEL: OnceLock<PathBuf> = OnceLock::new();
     MODEL.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let data = dir.path().join("data");
-        std::fs::create_dir_all(&data).unwrap();
         let p = SynthParams {
             categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
             items_per_class: 2,
@@ -42,20 +33,9 @@ fn model() -> &'static Path {
             sensors: vec![Sensor::Xtion],
             seed: 5,
         };
-        let s = synthesize(&p.check().unwrap(), &data, false).unwrap();
-        let m = Manifest::read(&s.manifest).unwrap();
-        let cache = dir.path().join("cache");
-        let frames =
-            load_frames(&m, &data, &cache, &CheckedParams::default(), &Backend::cpu(), 2, 1 << 24)
-                .unwrap();
-        let codebook = CodebookSettings { atoms: 8, sample: 4000, ..CodebookSettings::default() };
-        let classifier = ClassifierSettings::default();
-        let model =
-            Model::train(&frames, Default::default(), &BlockSet::all(), &codebook, &classifier, 0)
-                .unwrap();
+        let (_, frames) = synth_frames(dir.path(), &p);
         let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("serve-tiny.model");
-        model.save(&path).unwrap();
-        path
+        save_model(&frames, "B,L,S,T", 8, &path)
     })
 }
 

@@ -4,17 +4,12 @@
 mod common;
 
 use clothsort::backend::Backend;
-use clothsort::classifier::choice::ClassifierSettings;
-use clothsort::dataset::load_frames;
-use clothsort::fusion::CodebookSettings;
-use clothsort::io::Manifest;
 use clothsort::model::Model;
-use clothsort::params::CheckedParams;
 use clothsort::recogniser::Recogniser;
 use clothsort::sorting::sim::{depth_mm, run_sim, SimSettings};
 use clothsort::sorting::{sort_scene, SceneInput, SortParams};
 use clothsort::synth::pile::{Pile, PileParams};
-use clothsort::synth::{synthesize, Sensor, SynthParams};
+use clothsort::synth::Sensor;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -23,30 +18,8 @@ const CATEGORIES: [&str; 3] = ["shirt", "jeans", "towel"];
 
 /// A model trained on 3 categories x 3 items x 2 configurations at 320x240 (items 0-2).
 fn tiny_model(dir: &Path) -> PathBuf {
-    let data = dir.join("data");
-    std::fs::create_dir_all(&data).unwrap();
-    let p = SynthParams {
-        categories: CATEGORIES.iter().map(|c| c.to_string()).collect(),
-        items_per_class: 3,
-        configs_per_item: 2,
-        width: 320,
-        height: 240,
-        sensors: vec![Sensor::Stereo],
-        seed: 2,
-    };
-    let s = synthesize(&p.check().unwrap(), &data, false).unwrap();
-    let m = Manifest::read(&s.manifest).unwrap();
-    let params = CheckedParams::default();
-    let frames =
-        load_frames(&m, &data, &dir.join("cache"), &params, &Backend::cpu(), 2, 1 << 24).unwrap();
-    let codebook = CodebookSettings { atoms: 8, sample: 4000, ..CodebookSettings::default() };
-    let blocks = "L,S,T,B".parse().unwrap();
-    let classifier = ClassifierSettings::default();
-    let model =
-        Model::train(&frames, Default::default(), &blocks, &codebook, &classifier, 0).unwrap();
-    let path = dir.join("m.model");
-    model.save(&path).unwrap();
-    path
+    let (_, frames) = common::synth_frames(dir, &common::tiny_synth_params());
+    common::save_model(&frames, "L,S,T,B", 8, &dir.join("m.model"))
 }
 
 /// Piles of 3 garments of items 3-5, unseen by [`tiny_model`].

@@ -1,7 +1,7 @@
 //! `eval`, `train` and `classify`: from per-frame features to categories.
 
-use super::{load_params, ComputeArgs};
-use crate::backend::{Backend, BackendChoice};
+use super::{load_params, ComputeArgs, FrameArgs};
+use crate::backend::Backend;
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
 use crate::dataset::{load_frames, read_feature_table, FrameRecord};
@@ -9,7 +9,7 @@ use crate::encoding::{AtomWeighting, LlcParams, AUTHORS_CODE_SIGMA, PAPER_SIGMA}
 use crate::error::{Error, Result};
 use crate::eval::{evaluate_frames, evaluate_table, EvalReport, EvalSettings};
 use crate::fusion::{BlockSet, BspEncoding, CodebookSettings};
-use crate::io::{DepthReadOptions, Manifest, DEFAULT_MAX_PIXELS};
+use crate::io::{DepthReadOptions, Manifest};
 use crate::model::Model;
 use crate::params::CheckedParams;
 use crate::pipeline::features_of_files;
@@ -263,14 +263,8 @@ pub struct ClassifyArgs {
     /// Masks, one per depth map in the same order (0 background, 1 table, 2 garment).
     #[arg(long)]
     pub mask: Vec<PathBuf>,
-    /// Millimetres per stored depth unit.
-    #[arg(long, default_value_t = 1.0)]
-    pub depth_scale: f32,
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Where the stages run: auto (GPU when an adapter exists), gpu or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub frame: FrameArgs,
 }
 
 pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
@@ -283,8 +277,8 @@ pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
     }
     let model = Model::load(&a.model)?;
     let params = model.feature_params.clone().check()?;
-    let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
-    let recogniser = Recogniser::new(model, Backend::open(a.backend)?)?;
+    let read = a.frame.read_options();
+    let recogniser = Recogniser::new(model, Backend::open(a.frame.backend)?)?;
     for (i, depth) in a.depth.iter().enumerate() {
         let mask = a.mask.get(i).map(PathBuf::as_path);
         let v = classify_one(&recogniser, &params, depth, mask, &read)?;

@@ -93,6 +93,29 @@ pub struct InputArgs {
     pub backend: BackendChoice,
 }
 
+/// How the commands that take a model read and process one frame (`classify`, `sort-scene`).
+#[derive(Args, Debug, Clone)]
+pub struct FrameArgs {
+    /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
+    #[arg(long, default_value_t = 1.0)]
+    pub depth_scale: f32,
+    /// Refuse frames with more pixels than this.
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Where the stages run: auto (GPU when an adapter exists), gpu or cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+}
+
+impl FrameArgs {
+    pub fn read_options(&self) -> crate::io::DepthReadOptions {
+        crate::io::DepthReadOptions {
+            depth_scale_mm: self.depth_scale,
+            max_pixels: self.max_pixels,
+        }
+    }
+}
+
 /// The options of the commands that extract the features of a dataset (`extract`,
 /// `experiments` and the learning commands, through [`LearnArgs`]): threads, stage
 /// parameters, frame size limit and backend.

@@ -1,8 +1,9 @@
 //! `sort-scene` and `sort-sim`: the sorting perception on one frame, and its simulation.
 
+use super::FrameArgs;
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
-use crate::io::{read_depth, read_mask, DepthReadOptions, DEFAULT_MAX_PIXELS};
+use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::model::Model;
 use crate::params::CheckedParams;
 use crate::recogniser::Recogniser;
@@ -130,14 +131,8 @@ pub struct SortSceneArgs {
     /// Draw segments, target and grasps over the depth into this PNG.
     #[arg(long)]
     pub viz: Option<PathBuf>,
-    /// Millimetres per stored depth unit.
-    #[arg(long, default_value_t = 1.0)]
-    pub depth_scale: f32,
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
-    /// Where the recognition runs: auto (GPU when an adapter exists), gpu or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub frame: FrameArgs,
     #[command(flatten)]
     pub camera: CameraArgs,
     #[command(flatten)]
@@ -146,8 +141,8 @@ pub struct SortSceneArgs {
 
 pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
     let sort = a.sort.params()?;
-    let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.backend)?)?;
-    let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
+    let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.frame.backend)?)?;
+    let read = a.frame.read_options();
     let (depth, result) = sort_scene_file(
         &recogniser,
         &sort,

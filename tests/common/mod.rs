@@ -31,6 +31,64 @@ pub fn gpu_or_skip() -> Option<clothsort::backend::Backend> {
     }
 }
 
+/// The small dataset the learning and sorting tests train on: shirt, jeans and towel x 3
+/// items (0-2) x 2 configurations at 320x240, stereo, seed 2.
+pub fn tiny_synth_params() -> clothsort::synth::SynthParams {
+    clothsort::synth::SynthParams {
+        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
+        items_per_class: 3,
+        configs_per_item: 2,
+        width: 320,
+        height: 240,
+        sensors: vec![clothsort::synth::Sensor::Stereo],
+        seed: 2,
+    }
+}
+
+/// Synthesises `p` into `dir/data` and extracts every frame's features on the CPU (cached in
+/// `dir/cache`): the manifest and the frames.
+pub fn synth_frames(
+    dir: &Path,
+    p: &clothsort::synth::SynthParams,
+) -> (PathBuf, Vec<clothsort::dataset::FrameRecord>) {
+    use clothsort::backend::Backend;
+    let data = dir.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let s = clothsort::synth::synthesize(&p.clone().check().unwrap(), &data, false).unwrap();
+    let m = clothsort::io::Manifest::read(&s.manifest).unwrap();
+    let cache = dir.join("cache");
+    let params = CheckedParams::default();
+    let frames =
+        clothsort::dataset::load_frames(&m, &data, &cache, &params, &Backend::cpu(), 2, 1 << 26)
+            .unwrap();
+    (s.manifest, frames)
+}
+
+/// A model of `blocks` with an `atoms`-word codebook (sampled from 4000 descriptors per 8
+/// atoms) and the default classifier, trained on `frames` and saved as `path`.
+pub fn save_model(
+    frames: &[clothsort::dataset::FrameRecord],
+    blocks: &str,
+    atoms: usize,
+    path: &Path,
+) -> PathBuf {
+    use clothsort::fusion::CodebookSettings;
+    let codebook = CodebookSettings { atoms, sample: 500 * atoms, ..CodebookSettings::default() };
+    let blocks = blocks.parse().unwrap();
+    let classifier = Default::default();
+    let model = clothsort::model::Model::train(
+        frames,
+        Default::default(),
+        &blocks,
+        &codebook,
+        &classifier,
+        0,
+    )
+    .unwrap();
+    model.save(path).unwrap();
+    path.to_path_buf()
+}
+
 /// `tests/data` of the package.
 pub fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("data")
