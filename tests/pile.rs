@@ -100,3 +100,61 @@ fn bad_pile_options_are_usage_errors() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!out.join("piles.csv").exists());
 }
+
+/// `--scene pile-views`: every row is one garment of one frame of the pile being taken apart;
+/// its mask is that garment's visible pixels (2), the table (1) and the rest (0). The first
+/// frame is the full pile, so its views match `--scene pile`'s instance map exactly.
+#[test]
+fn pile_views_are_the_visible_garments_of_each_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let (views, piles) = (dir.path().join("views"), dir.path().join("piles"));
+    let common = ["--width", "160", "--height", "120", "--categories", "tshirt,towel"];
+    let run = |scene: &str, out: &Path| {
+        let o = Command::new(BIN)
+            .args(["synth", "--scene", scene, "--garments", "3", "--piles", "2"])
+            .args(common)
+            .args(["--items-per-class", "2", "--item-offset", "0", "--out"])
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{scene}: {}", String::from_utf8_lossy(&o.stderr));
+    };
+    run("pile-views", &views);
+    run("pile", &piles);
+    let manifest = std::fs::read_to_string(views.join("manifest.csv")).unwrap();
+    let mut lines = manifest.lines();
+    assert_eq!(lines.next(), Some("depth,mask,item,category,sensor,depth_scale_mm"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.len() >= 4, "{manifest}");
+    let read = DepthReadOptions { depth_scale_mm: 0.1, max_pixels: 1 << 20 };
+    let mut first_frame_views = 0;
+    for r in &rows {
+        assert!(r[2].starts_with(r[3]) && ["tshirt", "towel"].contains(&r[3]), "{r:?}");
+        let mask = read_mask(&views.join(r[1]), 160, 120, 1 << 20).unwrap();
+        let garment = mask.data().iter().filter(|&&v| v == 2).count();
+        assert!(mask.data().iter().all(|&v| v <= 2));
+        assert!(garment >= 250, "{r:?}: {garment} px, under 4000 px at 640 wide scaled to 160");
+        let depth = read_depth(&views.join(r[0]), &read).unwrap();
+        assert!(depth.data().iter().any(|z| z.is_finite()));
+        // pile_PP_s0_gG: the full pile.
+        let name = r[1].rsplit('/').next().unwrap();
+        let Some(rest) = name.strip_prefix(&name[..7]).and_then(|s| s.strip_prefix("_s0_g")) else {
+            continue;
+        };
+        let g: u8 = rest.trim_end_matches("_mask.png").parse().unwrap();
+        let pile = &name[..7];
+        let instances = image::open(piles.join(format!("stereo/{pile}_instances.png")))
+            .unwrap()
+            .into_luma8()
+            .into_raw();
+        for (m, i) in mask.data().iter().zip(&instances) {
+            assert_eq!(*m == 2, *i == g + 1, "{name}");
+        }
+        assert_eq!(
+            std::fs::read(views.join(r[0])).unwrap(),
+            std::fs::read(piles.join(format!("stereo/{pile}_depth.png"))).unwrap()
+        );
+        first_frame_views += 1;
+    }
+    assert!(first_frame_views >= 2, "{manifest}");
+}

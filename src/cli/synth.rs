@@ -10,9 +10,15 @@ pub struct SynthArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// single: one garment per frame, the dataset for training (manifest.csv); pile:
-    /// piles of garments on the table for the sorting task (piles.csv).
-    #[arg(long, default_value = "single", value_parser = ["single", "pile"])]
+    /// piles of garments on the table for the sorting task (piles.csv); pile-views: the
+    /// piles taken apart, each garment as much of it as shows, a training set for sorting
+    /// (manifest.csv).
+    #[arg(long, default_value = "single", value_parser = ["single", "pile", "pile-views"])]
     pub scene: String,
+    /// Pile views: the fewest visible pixels (at 640 px wide, scaled by the area) a garment
+    /// needs to be a view.
+    #[arg(long, default_value_t = 4000)]
+    pub min_visible: usize,
     /// Garment items per category (the paper: 10). Piles draw from items
     /// --item-offset .. --item-offset + this of each category.
     #[arg(long, default_value_t = 10)]
@@ -46,7 +52,7 @@ pub struct SynthArgs {
 }
 
 pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
-    use crate::synth::pile::{synthesize_piles, PileParams};
+    use crate::synth::pile::{synthesize_pile_views, synthesize_piles, PileParams};
     use crate::synth::{synthesize, Sensor, SynthParams};
     let sensors = match a.sensor.as_str() {
         "stereo" => vec![Sensor::Stereo],
@@ -54,7 +60,7 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         _ => vec![Sensor::Stereo, Sensor::Xtion],
     };
     let categories: Vec<String> = a.categories.iter().map(|c| c.trim().to_string()).collect();
-    if a.scene == "pile" {
+    if a.scene != "single" {
         let params = PileParams {
             garments: a.garments,
             categories,
@@ -68,6 +74,19 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         }
         .check()?;
         std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+        if a.scene == "pile-views" {
+            let scale = (a.width as f64 / 640.0).powi(2);
+            let min_visible = (a.min_visible as f64 * scale).round() as usize;
+            let s = synthesize_pile_views(&params, min_visible, &a.out, true)?;
+            eprintln!(
+                "clothsort synth: {} garment views of {} piles in {:.1} s, manifest {}",
+                s.views,
+                a.piles,
+                s.seconds,
+                s.manifest.display()
+            );
+            return Ok(());
+        }
         let s = synthesize_piles(&params, &a.out, true)?;
         eprintln!(
             "clothsort synth: {} piles of {} garments in {:.1} s, index {}",

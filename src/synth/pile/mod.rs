@@ -11,6 +11,7 @@
 //! folds' crests are, and which garments lie on which.
 
 mod stack;
+mod views;
 mod write;
 
 #[cfg(test)]
@@ -28,6 +29,7 @@ use kernels_ref::plane::Intrinsics;
 use rayon::prelude::*;
 
 pub use stack::PileSurface;
+pub use views::{synthesize_pile_views, PileViewsSummary};
 pub use write::{pile_json, synthesize_piles, PileSummary, PILES_COLUMNS};
 
 /// The most garments one pile holds (instance labels are 8-bit; piles stay manageable).
