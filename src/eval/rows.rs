@@ -265,8 +265,8 @@ impl Finished<'_> {
                     splits: Vec::new(),
                 })
                 .collect();
-            for n in self.next..self.next + k {
-                let results = std::mem::take(&mut *lock(&fits[n]));
+            for split in &fits[self.next..self.next + k] {
+                let results = std::mem::take(&mut *lock(split));
                 for ((outcome, fit), &i) in outcomes.iter_mut().zip(results).zip(&first.active) {
                     let (dims, truth, predicted, seconds) =
                         fit.expect("a finished split has every row's fit")?;
