@@ -8,11 +8,11 @@
 //! garment (2), the table as the table (1) and the rest of the pile as background (0), as
 //! `sort-scene` hands its target to the recognition pipeline.
 
+use super::write::start_pile_run;
 use super::{CheckedPileParams, Pile};
 use crate::error::{Error, Result};
 use crate::io::{write_png_gray16, write_png_gray8, Manifest, ManifestFrame};
 use crate::synth::sensor::DEPTH_UNIT_MM;
-use indicatif::{ProgressBar, ProgressStyle};
 use kernels_ref::grid::Grid;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -34,15 +34,7 @@ pub fn synthesize_pile_views(
 ) -> Result<PileViewsSummary> {
     let start = std::time::Instant::now();
     let q = p.get();
-    for s in &q.sensors {
-        let dir = out.join(s.name());
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-    }
-    let bar = if progress { ProgressBar::new(q.piles as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} piles, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let bar = start_pile_run(p, out, progress)?;
     let frames: Vec<Vec<ManifestFrame>> = (0..q.piles)
         .into_par_iter()
         .map(|n| {

@@ -33,15 +33,7 @@ struct Row {
 pub fn synthesize_piles(p: &CheckedPileParams, out: &Path, progress: bool) -> Result<PileSummary> {
     let start = std::time::Instant::now();
     let q = p.get();
-    for s in &q.sensors {
-        let dir = out.join(s.name());
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-    }
-    let bar = if progress { ProgressBar::new(q.piles as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} piles, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let bar = start_pile_run(p, out, progress)?;
     let rows: Vec<Vec<Row>> = (0..q.piles)
         .into_par_iter()
         .map(|n| {
@@ -56,6 +48,26 @@ pub fn synthesize_piles(p: &CheckedPileParams, out: &Path, progress: bool) -> Re
     let index = out.join("piles.csv");
     write_index(&index, rows.iter().flatten())?;
     Ok(PileSummary { index, piles: q.piles, seconds: start.elapsed().as_secs_f64() })
+}
+
+/// Creates every sensor's folder under `out` and the run's progress bar (hidden unless
+/// `progress`), one tick per pile.
+pub(super) fn start_pile_run(
+    p: &CheckedPileParams,
+    out: &Path,
+    progress: bool,
+) -> Result<ProgressBar> {
+    let q = p.get();
+    for s in &q.sensors {
+        let dir = out.join(s.name());
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    }
+    let bar = if progress { ProgressBar::new(q.piles as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} piles, {per_sec}, eta {eta}")
+            .expect("progress template is valid"),
+    );
+    Ok(bar)
 }
 
 /// The pile's garments as JSON: item, category, drop order, what covers them, how much of
