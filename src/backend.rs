@@ -103,15 +103,25 @@ impl Backend {
         params: &CheckedParams,
         keep_maps: bool,
     ) -> Result<FrameFeatures> {
-        let Some(engine) = self.engine.as_deref() else {
-            return crate::pipeline::extract_features(depth, labels, params, keep_maps);
-        };
-        match crate::gpu::extract_features(engine, depth, labels, params, keep_maps) {
-            Err(Error::Limits { reason }) if self.choice == BackendChoice::Auto => {
-                eprintln!("note: frame runs on the CPU: {reason}");
-                crate::pipeline::extract_features(depth, labels, params, keep_maps)
+        on_pool_thread(|| {
+            let Some(engine) = self.engine.as_deref() else {
+                return crate::pipeline::extract_features(depth, labels, params, keep_maps);
+            };
+            match crate::gpu::extract_features(engine, depth, labels, params, keep_maps) {
+                Err(Error::Limits { reason }) if self.choice == BackendChoice::Auto => {
+                    eprintln!("note: frame runs on the CPU: {reason}");
+                    crate::pipeline::extract_features(depth, labels, params, keep_maps)
+                }
+                other => other,
             }
-            other => other,
-        }
+        })
     }
+}
+
+/// Runs `work` on a thread of rayon's pool (at once when called from one). A frame's stages
+/// make hundreds of parallel calls; from a thread outside the pool each one hands its job
+/// over and sleeps until it is done, which cost the server's workers and the CLI 10-30% of
+/// a 640x480 frame on two cores.
+pub fn on_pool_thread<R: Send>(work: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| work())
 }

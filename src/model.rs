@@ -10,9 +10,9 @@ use crate::classifier::choice::{ClassifierSettings, TrainedClassifier};
 use crate::classifier::Classifier;
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
-use crate::fusion::{BlockSet, CodebookSettings, FeatureEncoder};
+use crate::fusion::{Block, BlockSet, CodebookSettings, FeatureEncoder};
 use crate::io::write_atomic;
-use crate::params::FeatureParams;
+use crate::params::{CheckedParams, FeatureParams};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -58,6 +58,17 @@ impl Model {
         settings.seed = seed;
         let classifier = settings.fit(&x, &y, labels.len())?;
         Ok(Model { labels, feature_params, encoder, settings, classifier })
+    }
+
+    /// The checked per-frame parameters for classifying with this model: its training
+    /// parameters, FINDDD off unless its blocks use it.
+    pub fn frame_params(&self) -> Result<CheckedParams> {
+        Ok(self.feature_params.clone().check()?.with_finddd(self.uses_finddd()))
+    }
+
+    /// Whether the model's fused vector has the FINDDD block.
+    pub fn uses_finddd(&self) -> bool {
+        self.encoder.blocks.blocks().contains(&Block::Finddd)
     }
 
     /// `(category, score per label)` of one frame.

@@ -39,14 +39,36 @@ pub struct FeatureParams {
     pub finddd: FindddParams,
 }
 
-/// Parameters that passed [`FeatureParams::check`].
+/// Parameters that passed [`FeatureParams::check`], and whether the FINDDD stage runs.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CheckedParams(FeatureParams);
+pub struct CheckedParams {
+    params: FeatureParams,
+    finddd: bool,
+}
 
 impl std::ops::Deref for CheckedParams {
     type Target = FeatureParams;
     fn deref(&self) -> &FeatureParams {
-        &self.0
+        &self.params
+    }
+}
+
+impl CheckedParams {
+    /// The same parameters with the FINDDD stage on or off. A model without the F block
+    /// turns it off: its descriptors would be computed for nothing (10-20 ms at 640x480).
+    ///
+    /// ```
+    /// let p = clothsort::params::CheckedParams::default();
+    /// assert!(p.computes_finddd());
+    /// assert!(!p.with_finddd(false).computes_finddd());
+    /// ```
+    pub fn with_finddd(self, on: bool) -> CheckedParams {
+        CheckedParams { finddd: on, ..self }
+    }
+
+    /// Whether the pipeline computes FINDDD descriptors (otherwise it leaves them empty).
+    pub fn computes_finddd(&self) -> bool {
+        self.finddd
     }
 }
 
@@ -93,7 +115,7 @@ impl FeatureParams {
                 return Err(Error::parameter(format!("pixel_mm must be > 0, got {mm}")));
             }
         }
-        Ok(CheckedParams(self))
+        Ok(CheckedParams { params: self, finddd: true })
     }
 
     /// Reads a parameter file: JSON when it ends in `.json`, TOML otherwise.

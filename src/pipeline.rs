@@ -199,7 +199,10 @@ pub fn dense_features(
     let lbp = lbp_features(&height, &garment, &p.lbp);
     t.lap("lbp");
 
-    let finddd = finddd_descriptors(&surface.zx, &surface.zy, &garment, &p.finddd);
+    let finddd = match p.computes_finddd() {
+        true => finddd_descriptors(&surface.zx, &surface.zy, &garment, &p.finddd),
+        false => Vec::new(),
+    };
     t.lap("finddd");
     Ok(DenseFeatures {
         heights: hm,

@@ -119,6 +119,14 @@ fn models_round_trip_and_damaged_ones_are_refused() {
     for f in &frames {
         assert_eq!(model.classify(f).unwrap(), loaded.classify(f).unwrap());
     }
+    // Only a model with the F block has the pipeline compute FINDDD descriptors (the CLI
+    // answers below are this model's without them).
+    assert!(!loaded.frame_params().unwrap().computes_finddd());
+    let with_f: BlockSet = "L,F".parse().unwrap();
+    let codebook = CodebookSettings { finddd_atoms: 8, finddd_sample: 400, ..small_codebook() };
+    let settings = ClassifierSettings::default();
+    let f_model = Model::train(&frames, Default::default(), &with_f, &codebook, &settings, 0);
+    assert!(f_model.unwrap().frame_params().unwrap().computes_finddd());
     let bytes = std::fs::read(&path).unwrap();
     let header_end = bytes.iter().enumerate().filter(|(_, &b)| b == b'\n').nth(1).unwrap().0;
     let damaged = dir.path().join("damaged.model");

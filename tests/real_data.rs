@@ -154,3 +154,21 @@ fn pipeline_is_deterministic() {
         );
     }
 }
+
+#[test]
+fn skipping_finddd_changes_nothing_else() {
+    let params = CheckedParams::default().with_finddd(false);
+    let skipped =
+        features_of_file(&Backend::cpu(), &real_frame(POLO), None, &input(), &params, false)
+            .unwrap();
+    let full = frame(POLO);
+    assert!(skipped.finddd.is_empty());
+    assert!(!full.finddd.is_empty());
+    assert_eq!(skipped.blocks, full.blocks);
+    assert_eq!(skipped.bsp, full.bsp);
+    assert_eq!(skipped.heights.plane.plane, full.heights.plane.plane);
+    assert_eq!(
+        (skipped.ridge_pixels, skipped.contour_pixels),
+        (full.ridge_pixels, full.contour_pixels)
+    );
+}

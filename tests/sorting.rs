@@ -41,7 +41,7 @@ fn piles(count: usize) -> PileParams {
 fn a_pile_gives_a_target_on_top_and_grasps_on_its_ridges() {
     let dir = tempfile::tempdir().unwrap();
     let model = Model::load(&tiny_model(dir.path())).unwrap();
-    let params = model.feature_params.clone().check().unwrap();
+    let params = model.frame_params().unwrap();
     let recogniser = Recogniser::new(model, Backend::cpu()).unwrap();
     let checked = piles(1).check().unwrap();
     let pile = Pile::draw(&checked, 0);
@@ -94,7 +94,7 @@ fn the_gpu_backend_sorts_a_pile_as_the_cpu_does() {
     let input = SceneInput { depth: &depth, table_area: None };
     let run = |backend| {
         let model = Model::load(&path).unwrap();
-        let params = model.feature_params.clone().check().unwrap();
+        let params = model.frame_params().unwrap();
         let recogniser = Recogniser::new(model, backend).unwrap();
         sort_scene(&recogniser, &params, &SortParams::default(), &input).unwrap()
     };
@@ -116,7 +116,7 @@ fn the_gpu_backend_sorts_a_pile_as_the_cpu_does() {
 fn the_simulation_empties_every_table_and_scores_each_pick() {
     let dir = tempfile::tempdir().unwrap();
     let model = Model::load(&tiny_model(dir.path())).unwrap();
-    let params = model.feature_params.clone().check().unwrap();
+    let params = model.frame_params().unwrap();
     let recogniser = Recogniser::new(model, Backend::cpu()).unwrap();
     let settings = SimSettings {
         piles: piles(2).check().unwrap(),

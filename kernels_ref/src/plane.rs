@@ -146,33 +146,36 @@ pub fn fit_table_plane(
             Plane::through(tri[0], tri[1], tri[2])
         })
         .collect();
+    // Scored on coordinate columns: the same sums as `height_of`, in a loop that vectorises.
+    let column = |k: usize| -> Vec<f64> { sample.iter().map(|q| q[k]).collect() };
+    let (xs, ys, zs) = (column(0), column(1), column(2));
     let scores: Vec<usize> = hypotheses
         .par_iter()
-        .map(|h| sample.iter().filter(|&&q| h.height_of(q).abs() < p.inlier_threshold_mm).count())
+        .map(|h| {
+            let ([a, b, c], d) = (h.normal, h.offset);
+            let points = xs.iter().zip(&ys).zip(&zs);
+            let near = points.map(|((x, y), z)| {
+                ((a * x + b * y + c * z - d).abs() < p.inlier_threshold_mm) as usize
+            });
+            near.sum()
+        })
         .collect();
     let best = (0..hypotheses.len())
         .max_by_key(|&i| (scores[i], std::cmp::Reverse(i)))
         .map(|i| (scores[i], hypotheses[i]));
     let (_, mut plane) = best?;
     for _ in 0..p.refinements {
-        let inliers: Vec<[f64; 3]> = points
-            .par_iter()
-            .filter(|&&q| plane.height_of(q).abs() < p.inlier_threshold_mm)
-            .copied()
-            .collect();
-        match total_least_squares(&inliers) {
+        let current = plane;
+        match total_least_squares(&points, |q| current.height_of(q).abs() < p.inlier_threshold_mm) {
             Some(refit) => plane = refit,
             None => break,
         }
     }
-    // Collected then summed in order: a parallel float reduction would vary with scheduling.
-    let inlier_sq: Vec<f64> = points
-        .par_iter()
-        .map(|&q| plane.height_of(q))
+    // Summed in order: a parallel float reduction would vary with scheduling.
+    let inlier_d = points.iter().map(|&q| plane.height_of(q));
+    let (n, sq) = inlier_d
         .filter(|d| d.abs() < p.inlier_threshold_mm)
-        .map(|d| d * d)
-        .collect();
-    let (n, sq) = (inlier_sq.len(), inlier_sq.iter().sum::<f64>());
+        .fold((0, 0.0), |(n, sq), d| (n + 1, sq + d * d));
     let rms_mm = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
     Some(PlaneFit { plane, rms_mm, inliers: n })
 }
@@ -232,28 +235,32 @@ fn candidate_points(
     rows.concat()
 }
 
-/// The plane minimising the sum of squared perpendicular distances: through the centroid,
-/// normal along the covariance's smallest eigenvector.
-fn total_least_squares(points: &[[f64; 3]]) -> Option<Plane> {
-    if points.len() < 3 {
+/// The plane minimising the sum of squared perpendicular distances to the `points` that
+/// `inlier` keeps: through their centroid, normal along the covariance's smallest eigenvector.
+/// Filtered in each pass rather than collected: the refits see up to 200 000 points.
+fn total_least_squares(points: &[[f64; 3]], inlier: impl Fn([f64; 3]) -> bool) -> Option<Plane> {
+    let kept = || points.iter().copied().filter(|&q| inlier(q));
+    let count = kept().count();
+    if count < 3 {
         return None;
     }
-    let n = points.len() as f64;
+    let n = count as f64;
     let mut c = [0.0; 3];
-    for q in points {
+    for q in kept() {
         for k in 0..3 {
             c[k] += q[k] / n;
         }
     }
-    let mut cov = Mat::<f64>::zeros(3, 3);
-    for q in points {
-        let d = sub(*q, c);
+    let mut sums = [[0.0; 3]; 3];
+    for q in kept() {
+        let d = sub(q, c);
         for i in 0..3 {
             for j in 0..3 {
-                cov[(i, j)] += d[i] * d[j];
+                sums[i][j] += d[i] * d[j];
             }
         }
     }
+    let cov = Mat::<f64>::from_fn(3, 3, |i, j| sums[i][j]);
     let eig = cov.self_adjoint_eigen(faer::Side::Lower).ok()?;
     let u = eig.U();
     let normal = [u[(0, 0)], u[(1, 0)], u[(2, 0)]];

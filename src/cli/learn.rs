@@ -276,7 +276,7 @@ pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
         )));
     }
     let model = Model::load(&a.model)?;
-    let params = model.feature_params.clone().check()?;
+    let params = model.frame_params()?;
     let read = a.frame.read_options();
     let recogniser = Recogniser::new(model, Backend::open(a.frame.backend)?)?;
     for (i, depth) in a.depth.iter().enumerate() {

@@ -5,7 +5,6 @@ use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::model::Model;
-use crate::params::CheckedParams;
 use crate::recogniser::Recogniser;
 use crate::sorting::{sort_scene, SceneInput, SceneResult, SortParams};
 use clap::{Args, ValueEnum};
@@ -183,7 +182,7 @@ pub fn sort_scene_file(
     };
     let mut feature_params = recogniser.model().feature_params.clone();
     feature_params.camera = Some(camera.intrinsics(w, h, feature_params.camera)?);
-    let params: CheckedParams = feature_params.check()?;
+    let params = feature_params.check()?.with_finddd(recogniser.model().uses_finddd());
     let input = SceneInput { depth: &depth, table_area: area.as_ref() };
     let result = sort_scene(recogniser, &params, sort, &input).map_err(|e| e.in_file(shown_as))?;
     Ok((depth, result))
@@ -293,7 +292,7 @@ pub fn sort_sim_command(a: &SortSimArgs) -> Result<()> {
     if a.max_tries == 0 {
         return Err(Error::parameter("--max-tries must be at least 1"));
     }
-    let params = model.feature_params.clone().check()?;
+    let params = model.frame_params()?;
     let recogniser = Recogniser::new(model, Backend::open(a.backend)?)?;
     let settings = SimSettings {
         piles,

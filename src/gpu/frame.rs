@@ -85,8 +85,13 @@ pub fn extract_features(
     let candidates = engine.record_ridge_candidates(&mut rec, &classes, &garment, n, &p.ridges)?;
     let contour_pixels =
         engine.record_contour_pixels(&mut rec, &s.zxx, &s.zyy, &garment, cw, ch, &p.contours)?;
-    let finddd = engine.record_finddd(&mut rec, &s.zx, &s.zy, &garment, cw, ch, &p.finddd)?;
-    let finddd_reads = finddd.read(&mut rec)?;
+    let finddd_reads = match p.computes_finddd() {
+        true => {
+            let f = engine.record_finddd(&mut rec, &s.zx, &s.zy, &garment, cw, ch, &p.finddd)?;
+            Some(f.read(&mut rec)?)
+        }
+        false => None,
+    };
     let reads = [rec.read(&si_counts)?, rec.read(&lbp_counts)?, rec.read(&s.z)?];
     let map_reads = match keep_maps {
         true => Some(MapReads::record(&mut rec, s, &shape.shape_index, &classes)?),
@@ -95,7 +100,7 @@ pub fn extract_features(
     let back = rec.finish()?;
     let si = si_histogram_from_counts(&back.u32(reads[0])).to_vec();
     let lbp = lbp_features_from_counts(&back.u32(reads[1]), &p.lbp);
-    let finddd = finddd_reads.descriptors(&back, &p.finddd);
+    let finddd = finddd_reads.map_or_else(Vec::new, |r| r.descriptors(&back, &p.finddd));
     let z = Grid::from_vec(cw, ch, back.f32(reads[2]));
     let maps = map_reads.map(|m| m.take(&back, cw, ch));
     t.lap("shape_index_to_lbp");

@@ -69,7 +69,7 @@ impl AppState {
     /// workers.
     pub fn start(config: &ServeConfig) -> Result<AppState> {
         let model = Model::load(&config.model)?;
-        let params = model.feature_params.clone().check()?;
+        let params = model.frame_params()?;
         let backend = Backend::open(config.backend)?;
         // One device queue: a second GPU worker would only wait on the first.
         let workers = match backend.engine() {

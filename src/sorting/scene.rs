@@ -142,6 +142,15 @@ pub fn sort_scene(
     sort: &SortParams,
     input: &SceneInput<'_>,
 ) -> Result<SceneResult> {
+    crate::backend::on_pool_thread(|| scene_stages(recogniser, params, sort, input))
+}
+
+fn scene_stages(
+    recogniser: &Recogniser,
+    params: &CheckedParams,
+    sort: &SortParams,
+    input: &SceneInput<'_>,
+) -> Result<SceneResult> {
     let depth = input.depth;
     let (w, h) = (depth.width(), depth.height());
     if let Some(area) = input.table_area {
