@@ -262,9 +262,9 @@ impl BSplineSurface {
         let (kx, bx) = (self.bx.first[x], &self.bx.value[x]);
         let (ky, by) = (self.by.first[y], &self.by.value[y]);
         let mut v = 0.0;
-        for j in 0..4 {
-            for i in 0..4 {
-                v += by[j] * bx[i] * self.control(ky + j, kx + i);
+        for (j, byj) in by.iter().enumerate() {
+            for (i, bxi) in bx.iter().enumerate() {
+                v += byj * bxi * self.control(ky + j, kx + i);
             }
         }
         v
@@ -322,8 +322,7 @@ impl BSplineSurface {
             .into_par_iter()
             .map(|j| {
                 let mut out = [vec![0.0; w], vec![0.0; w], vec![0.0; w]];
-                for x in 0..w {
-                    let k = self.bx.first[x];
+                for (x, &k) in self.bx.first.iter().enumerate() {
                     for i in 0..4 {
                         let c = self.control(j, k + i);
                         out[0][x] += self.bx.value[x][i] * c;

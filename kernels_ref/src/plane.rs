@@ -265,7 +265,7 @@ fn total_least_squares(points: &[[f64; 3]], inlier: impl Fn([f64; 3]) -> bool) -
     let u = eig.U();
     let normal = [u[(0, 0)], u[(1, 0)], u[(2, 0)]];
     let len = dot(normal, normal).sqrt();
-    if !(len > 0.0) {
+    if len.is_nan() || len <= 0.0 {
         return None;
     }
     Some(Plane::oriented(normal.map(|v| v / len), c))

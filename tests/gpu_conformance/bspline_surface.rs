@@ -119,7 +119,8 @@ fn surface_matches_cpu_on_analytic_surfaces() {
         20.0 + 5.0 * (TAU * x / 40.0).sin() * (TAU * y / 55.0).sin()
             + 3.0 * (TAU * (x + y) / 90.0).cos()
     };
-    let surfaces: [(&str, &dyn Fn(f64, f64) -> f64); 6] = [
+    type Surface<'a> = (&'a str, &'a dyn Fn(f64, f64) -> f64);
+    let surfaces: [Surface; 6] = [
         ("plane", &plane),
         ("bicubic", &bicubic),
         ("sphere cap", &cap),
