@@ -46,6 +46,8 @@ fn classify_frame(c: &mut Criterion) {
         0,
     )
     .unwrap();
+    // What `classify` runs for this model (no FINDDD: it has no F block).
+    let params = model.frame_params().unwrap();
     let read = DepthReadOptions { depth_scale_mm: 0.1, max_pixels: 1 << 26 };
     let f = &m.frames[0];
     let mut g = c.benchmark_group("classify");
