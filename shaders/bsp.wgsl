@@ -14,6 +14,8 @@
 // fixed point is the exact fit whatever M's rounding, so the result matches the CPU's f64 to
 // f32 output rounding as long as cond(A^T W A) * 6e-8 < 1 (pivot ratios above ~1e-6).
 
+#import float_bits
+
 struct Params {
     width: u32,
     height: u32,
@@ -70,7 +72,6 @@ const NC: u32 = 25u;
 const ROW_SUMS: u32 = 20u;
 // Normal-matrix entries each invocation accumulates: ceil(625 / 64).
 const OWNED: u32 = 10u;
-const F32_EXPONENT_MASK: u32 = 0x7f800000u;
 const F32_MAX: f32 = 3.40282347e38;
 
 // Reductions: 25 partial sums per invocation, or ROW_SUMS per row of a block of 64 rows.
@@ -89,11 +90,6 @@ var<workgroup> shared_count: u32;
 var<workgroup> shared_range: vec2<f32>;
 var<workgroup> singular: u32;
 var<workgroup> min_pivot: f32;
-
-// Bit test rather than `v == v`: shader compilers may assume floats are never NaN.
-fn is_finite(v: f32) -> bool {
-    return (bitcast<u32>(v) & F32_EXPONENT_MASK) != F32_EXPONENT_MASK;
-}
 
 fn pixel_index(origin: vec2<u32>, i: u32, j: u32) -> u32 {
     return (origin.y + j) * params.width + origin.x + i;

@@ -27,6 +27,8 @@
 // of the sum of |terms|. The controls come back as (hi, lo) pairs and the height z (also the
 // fill) is evaluated the same way; the derivative maps, ~1e-3 of z in size, in plain f32.
 //
+
+#import float_bits
 struct Params {
     width: u32,
     height: u32,
@@ -93,14 +95,6 @@ struct AxisEntry {
 @group(0) @binding(6) var<storage, read_write> em_zxx: array<f32>;
 @group(0) @binding(7) var<storage, read_write> em_zxy: array<f32>;
 @group(0) @binding(8) var<storage, read_write> em_zyy: array<f32>;
-
-// Keeps the sign, the exponent and the 11 leading stored mantissa bits: 12 significant bits.
-const HIGH_BITS_MASK: u32 = 0xfffff000u;
-
-// The 12 leading significant bits of v; v - high_bits(v) is exact and has at most 12 more.
-fn high_bits(v: f32) -> f32 {
-    return bitcast<f32>(bitcast<u32>(v) & HIGH_BITS_MASK);
-}
 
 // (q, 1 / q): a power of two with bound < 2^23 q, for a bound > 0 on the sum of |terms|.
 fn quantum(bound: f32) -> vec2<f32> {

@@ -2,6 +2,8 @@
 // zero_crossings} limited to the garment (as contours() does before it thins). One
 // invocation per pixel over the image in 16 x 16 tiles; each reads its 4-neighbours.
 
+#import float_bits
+
 struct Params {
     width: u32,
     height: u32,
@@ -17,15 +19,6 @@ struct Params {
 // Non-zero = in the garment.
 @group(0) @binding(3) var<storage, read> garment: array<u32>;
 @group(0) @binding(4) var<storage, read_write> contours_out: array<u32>;
-
-const EXPONENT_MASK: u32 = 0x7f800000u;
-const MANTISSA_MASK: u32 = 0x007fffffu;
-
-// Bit test rather than `v != v`: shader compilers may assume floats are never NaN.
-fn is_nan(v: f32) -> bool {
-    let bits = bitcast<u32>(v);
-    return (bits & EXPONENT_MASK) == EXPONENT_MASK && (bits & MANTISSA_MASK) != 0u;
-}
 
 // The Laplacian zxx + zyy at pixel i (f32 addition, as the CPU), and whether it is a number.
 // A NaN never takes part in a crossing on the CPU (every comparison with it is false).

@@ -8,6 +8,8 @@
 // few hundred votes stay within ~1e-7. The cost is that overlapping regions read a pixel once
 // each (4 times at half overlap), cheap next to the 13 dot products per read.
 
+#import float_bits
+
 struct Params {
     width: u32,
     height: u32,
@@ -45,8 +47,6 @@ const LANES_PER_CELL: u32 = 16u;
 const S: f32 = 0.70710678118654752;
 // cos 45 degrees: a normal votes for the bins closer than that.
 const VOTE_COS: f32 = 0.70710678118654752;
-const F32_EXPONENT_MASK: u32 = 0x7f800000u;
-
 // Same order as kernels_ref::finddd::orientation_bins: equator at 45 k degrees, 45 degrees
 // elevation at 90 k degrees, zenith.
 const ORIENTATION_BINS = array<vec3<f32>, 13>(
@@ -71,11 +71,6 @@ var<workgroup> wg_count_plain: u32;
 var<workgroup> partial: array<f32, 3328>; // 256 x 13
 var<workgroup> cell_sums: array<f32, 208>;
 var<workgroup> total: f32;
-
-// Bit test rather than `v == v`: shader compilers may assume floats are never NaN.
-fn is_finite(v: f32) -> bool {
-    return (bitcast<u32>(v) & F32_EXPONENT_MASK) != F32_EXPONENT_MASK;
-}
 
 // Cell edge k (0..=4) along a region side, as the CPU's k * region_px / cells.
 fn cell_edge(k: u32) -> u32 {

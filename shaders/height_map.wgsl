@@ -15,6 +15,8 @@
 // left is the rounding of small terms, ~1e-7 relative to the height plus ~3e-8 mm. A fused
 // multiply-add anywhere here only removes roundings (the products that matter are exact).
 
+#import float_bits
+
 struct Params {
     width: u32,
     height: u32,
@@ -32,16 +34,6 @@ struct Params {
 // Height (mm) above the plane, NaN where the depth is not finite.
 @group(0) @binding(4) var<storage, read_write> height_out: array<f32>;
 
-const F32_EXPONENT_MASK: u32 = 0x7f800000u;
-const QUIET_NAN_BITS: u32 = 0x7fc00000u;
-// Keeps the sign, the exponent and the 11 leading stored mantissa bits: 12 significant bits.
-const HIGH_BITS_MASK: u32 = 0xfffff000u;
-
-// Bit test rather than `v == v`: shader compilers may assume floats are never NaN.
-fn is_finite(v: f32) -> bool {
-    return (bitcast<u32>(v) & F32_EXPONENT_MASK) != F32_EXPONENT_MASK;
-}
-
 @compute @workgroup_size(16, 16)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if id.x >= params.width || id.y >= params.height {
@@ -57,7 +49,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     let row = rows[id.y];
     let r_hi = column.x + row.x; // exact: multiples of q below 4096 q
     let r_lo = column.y + row.y; // |r_lo| <= q: its rounding is ~1e-11 of r
-    let z_hi = bitcast<f32>(bitcast<u32>(z) & HIGH_BITS_MASK);
+    let z_hi = high_bits(z);
     let z_lo = z - z_hi; // exact
     let large = z_hi * r_hi - params.offset_hi; // exact product, one rounding of ~h
     let small = (z_lo * r_hi + z * r_lo) - params.offset_lo;

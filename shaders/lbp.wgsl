@@ -5,6 +5,8 @@
 // bins to the level's 58 global counts, so the global atomics see one add per bin and
 // workgroup rather than one per pixel.
 
+#import float_bits
+
 struct Params {
     width: u32,
     height: u32,
@@ -23,11 +25,6 @@ const FLAT_BIN: u32 = 56u;
 const NON_UNIFORM_BIN: u32 = 57u;
 
 var<workgroup> local_counts: array<atomic<u32>, LBP_BINS>;
-
-// Bit test: shader compilers may assume floats are never NaN.
-fn is_nan(v: f32) -> bool {
-    return (bitcast<u32>(v) & 0x7fffffffu) > 0x7f800000u;
-}
 
 // The CPU's `neighbour > centre`, false when either is NaN.
 fn greater(neighbour: f32, centre: f32) -> bool {

@@ -9,6 +9,8 @@
 // Both entries see the source and destination as u32 (f32 bits for `reduce`, 0/1 for masks) so
 // that each binding has one declaration.
 
+#import float_bits
+
 struct Params {
     src_width: u32,
     src_height: u32,
@@ -24,13 +26,6 @@ struct Params {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> src: array<u32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<u32>;
-
-const QUIET_NAN_BITS: u32 = 0x7fc00000u;
-
-// Bit test: shader compilers may assume floats are never NaN.
-fn is_nan_bits(bits: u32) -> bool {
-    return (bits & 0x7fffffffu) > 0x7f800000u;
-}
 
 // `v` itself, through a value the compiler cannot see: it stops the compiler from fusing a
 // product into the next addition (FMA contraction, allowed in SPIR-V without NoContraction)

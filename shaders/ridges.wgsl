@@ -2,6 +2,8 @@
 // (the thresholds; thinning.wgsl thins the result). Purely per pixel: images are flat
 // row-major arrays, one invocation per pixel.
 
+#import float_bits
+
 struct Params {
     // Pixels (every array below holds at least this many).
     pixel_count: u32,
@@ -34,8 +36,6 @@ struct Params {
 @group(0) @binding(8) var<storage, read_write> ridges_out: array<u32>;
 
 const SIGN_BIT: u32 = 0x80000000u;
-const EXPONENT_MASK: u32 = 0x7f800000u;
-const MANTISSA_MASK: u32 = 0x007fffffu;
 
 // An f32 (by its bits) mapped to a u32 that orders like the value; -0 and +0 map alike.
 // Comparing bits rather than floats is exact whatever the shader compiler assumes about
@@ -50,13 +50,9 @@ fn ordered(bits: u32) -> u32 {
     return bits | SIGN_BIT;
 }
 
-fn is_nan(bits: u32) -> bool {
-    return (bits & EXPONENT_MASK) == EXPONENT_MASK && (bits & MANTISSA_MASK) != 0u;
-}
-
 // kernels_ref::ridges::is_strong_ridge: -k2 > threshold, never for NaN.
 fn is_strong(k2_bits: u32, threshold_bits: u32) -> bool {
-    if is_nan(k2_bits) {
+    if is_nan_bits(k2_bits) {
         return false;
     }
     return ordered(k2_bits ^ SIGN_BIT) > ordered(threshold_bits);

@@ -5,6 +5,8 @@
 // The stage is purely per pixel, so images are seen as flat row-major arrays, one invocation
 // per pixel. The host splits images larger than one storage binding into chunks.
 
+#import float_bits
+
 struct Params {
     // Pixels in this chunk (the arrays below hold at least this many).
     pixel_count: u32,
@@ -33,14 +35,6 @@ struct Params {
 @group(0) @binding(10) var<storage, read> region: array<u32>;
 
 const FRAC_2_PI: f32 = 0.636619772367581343;
-const F32_EXPONENT_MASK: u32 = 0x7f800000u;
-const QUIET_NAN_BITS: u32 = 0x7fc00000u;
-
-// Bit test rather than `v == v`: shader compilers may assume floats are never NaN.
-fn is_finite(v: f32) -> bool {
-    return (bitcast<u32>(v) & F32_EXPONENT_MASK) != F32_EXPONENT_MASK;
-}
-
 // (k1, k2), k1 >= k2, normal pointing up (+z): a bump has both negative.
 //
 // The CPU computes H +- sqrt(H^2 - K) in f64; in f32 that square root loses half the digits

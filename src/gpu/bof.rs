@@ -33,6 +33,11 @@ struct BofParamsBlock {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", BofParamsBlock {
+    n, dim, atoms, row_stride, norm, one, use_status,
+});
+
 /// The outputs of [`GpuEngine::record_bof_encode`] on the device.
 pub(crate) struct BofBuffers {
     /// K u32: descriptors per nearest atom.

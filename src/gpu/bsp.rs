@@ -47,6 +47,12 @@ struct BspShaderParams {
     zero_bits: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", BspShaderParams {
+    width, height, patch_size, patch_count, groups_x, min_used, weighted, refine_weighted,
+    refine_complete, min_pivot_ratio, max_overshoot, zero_bits,
+});
+
 /// What the fit of one centre gave (the `Fit` of `kernels_ref::bsp`, with the reason).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PatchStatus {

@@ -28,6 +28,11 @@ struct SurfaceUniform {
     padding: [u32; 4],
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", SurfaceUniform {
+    width, height, ncx, ncy,
+});
+
 /// One pixel of an axis basis (`AxisEntry` in the shader): first control, the four weights
 /// as `value_hi + value_lo` with `value_hi` of 12 significant bits (for exact products in the
 /// projection), and their derivatives per mm and per mm^2.
@@ -41,6 +46,11 @@ struct AxisEntry {
     d1: [f32; 4],
     d2: [f32; 4],
 }
+
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(axis_entry_layout: SHADER, "pr_xbasis", AxisEntry {
+    first, value_hi, value_lo, d1, d2,
+});
 
 const SHADER: Shader = wgsl_shader!("bspline_surface");
 /// Every entry point has 16 x 16 workgroups.

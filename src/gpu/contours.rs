@@ -25,6 +25,11 @@ struct ContourShaderParams {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", ContourShaderParams {
+    width, height, min_contrast,
+});
+
 impl GpuEngine {
     /// The thinned contour map: zero-crossings of `zxx + zyy` with more than
     /// `p.min_contrast` across the pair, inside `garment`, thinned. Identical to

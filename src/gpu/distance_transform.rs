@@ -46,6 +46,11 @@ struct DistanceParams {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", DistanceParams {
+    width, height, use_bbox,
+});
+
 impl GpuEngine {
     /// Records `kernels_ref::distance_transform::nearest_feature_for` on device masks (one u32
     /// per pixel, non-zero = set): for every pixel of the bounding box of `features | queries`

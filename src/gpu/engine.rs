@@ -15,16 +15,19 @@ pub struct Shader {
     pub source: &'static str,
 }
 
-/// The [`Shader`] `shaders/<name>.wgsl`, its text included at compile time.
+/// The [`Shader`] `shaders/<name>.wgsl` with its `#import`s resolved (by build.rs), its text
+/// included at compile time.
 macro_rules! wgsl_shader {
     ($name:literal) => {
         $crate::gpu::Shader {
             name: $name,
-            source: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl")),
+            source: include_str!(concat!(env!("OUT_DIR"), "/shaders/", $name, ".wgsl")),
         }
     };
 }
 pub(crate) use wgsl_shader;
+
+include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
 
 /// One wgpu device and queue with the pipelines built on it so far and its buffer pool.
 ///

@@ -29,6 +29,12 @@ struct FindddUniform {
     padding: [u32; 3],
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", FindddUniform {
+    width, height, region_px, stride_px, regions_x, first_region, region_count, row_stride,
+    min_garment,
+});
+
 const SHADER: Shader = wgsl_shader!("finddd");
 const DESCRIPTOR_BYTES: u64 = (FINDDD_DIMS * 4) as u64;
 

@@ -20,6 +20,11 @@ struct HeightParams {
     offset_lo: f32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", HeightParams {
+    width, height, offset_hi, offset_lo,
+});
+
 const SHADER: Shader = wgsl_shader!("height_map");
 /// The shader's workgroup is 16 x 16 pixels.
 const TILE: usize = 16;

@@ -24,6 +24,11 @@ struct LbpShaderParams {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", LbpShaderParams {
+    width, height, bin_offset,
+});
+
 const SHADER: Shader = wgsl_shader!("lbp");
 /// Workgroups are 16 x 16 pixels.
 const TILE: usize = 16;

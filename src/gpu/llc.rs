@@ -83,6 +83,12 @@ struct LlcParamsBlock {
     use_status: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", LlcParamsBlock {
+    n, dim, atoms, neighbours, row_stride, blocks, write_codes, beta, one, block_offset,
+    row_offset, use_status,
+});
+
 /// A frame's descriptors on the device, in one or more buffers (the BSP stage leaves them in
 /// chunks): the record_ variants of LLC and BoF take a list of these.
 #[derive(Clone, Copy)]

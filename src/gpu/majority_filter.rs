@@ -32,6 +32,11 @@ struct MajorityParams {
     segment: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", MajorityParams {
+    width, height, radius, band_y0, band_rows, items, row_stride, segment,
+});
+
 const SHADER: Shader = wgsl_shader!("majority_filter");
 const WORKGROUP_SIZE: usize = 256;
 /// Pixels per filter invocation along its row or column, at least: longer segments for

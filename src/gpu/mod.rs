@@ -24,10 +24,12 @@ mod ridges;
 mod shape_index;
 mod svm_kernel;
 mod thinning;
+#[cfg(test)]
+mod wgsl_layout;
 
 pub use bsp::{PatchFit, PatchStatus};
 pub use buffers::DeviceBuffer;
-pub use engine::{GpuEngine, Shader};
+pub use engine::{GpuEngine, Shader, ALL_SHADERS};
 pub use frame::extract_features;
 pub use llc::{GpuCodebook, GPU_MAX_NEIGHBOURS};
 pub use majority_filter::MAX_MAJORITY_RADIUS;

@@ -26,6 +26,11 @@ struct PyramidParams {
     padding: [u32; 3],
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", PyramidParams {
+    src_width, src_height, dst_width, dst_height, opaque_zero,
+});
+
 const SHADER: Shader = wgsl_shader!("pyramid");
 /// Workgroups are 16 x 16 output pixels.
 const TILE: usize = 16;

@@ -27,6 +27,11 @@ struct RidgeShaderParams {
     thresholds: [u32; 8],
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", RidgeShaderParams {
+    pixel_count, row_stride, class_bits, level_count, thresholds,
+});
+
 impl GpuEngine {
     /// `kernels_ref::ridges::ridge_candidates`: garment pixels whose (filtered) shape-index
     /// class is one of `p.classes`. Identical to the CPU.

@@ -56,6 +56,11 @@ struct ShapeIndexParams {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", ShapeIndexParams {
+    pixel_count, row_stride, planar_tolerance,
+});
+
 const SHADER: Shader = wgsl_shader!("shape_index");
 const WORKGROUP_SIZE: usize = 256;
 

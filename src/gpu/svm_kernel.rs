@@ -73,6 +73,11 @@ struct SvmKernelParams {
     padding: u32,
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", SvmKernelParams {
+    support_vectors, features, queries, row_stride, kind, gamma, one,
+});
+
 /// `v` as (hi, lo) f32 with hi + lo = v to ~2^-48 relative; None when `v` is not finite in
 /// f32.
 fn split(v: f64) -> Option<[f32; 2]> {

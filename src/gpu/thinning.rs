@@ -39,6 +39,11 @@ struct ThinningParams {
     padding: [u32; 3],
 }
 
+#[cfg(test)]
+super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", ThinningParams {
+    width, height, words_per_row, pass_index, subiteration,
+});
+
 /// A thinned mask, on the host and (when asked for) on the device as u32 per pixel.
 pub(crate) struct Thinned {
     /// The result, as `kernels_ref::thinning::thin` gives it.
