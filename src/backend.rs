@@ -52,14 +52,11 @@ impl Backend {
         let engine = match choice {
             BackendChoice::Cpu => None,
             BackendChoice::Gpu => Some(Arc::new(GpuEngine::new()?)),
-            BackendChoice::Auto => match GpuEngine::new() {
-                Ok(engine) if !engine.is_software() => Some(Arc::new(engine)),
-                Ok(engine) => {
-                    note_cpu(&format!(
-                        "the GPU adapter {} is a software renderer, slower than the CPU \
-                         backend; --backend gpu uses it anyway",
-                        engine.adapter_name()
-                    ));
+            BackendChoice::Auto => match GpuEngine::new_hardware() {
+                Ok(engine) => Some(Arc::new(engine)),
+                // The reason alone: falling back is no error of the input's.
+                Err(Error::Input { reason }) => {
+                    note_cpu(&reason);
                     None
                 }
                 Err(e) => {

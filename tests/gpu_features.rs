@@ -103,15 +103,17 @@ fn gpu_and_cpu_blocks_agree_on_the_ctu_frames() {
 #[test]
 fn features_command_reports_its_backend_and_adapter() {
     let Some(_) = common::gpu_or_skip() else { return };
-    let run = |backend: &str| -> serde_json::Value {
+    let run_with_stderr = |backend: &str| -> (serde_json::Value, String) {
         let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
             .args(["features", "--backend", backend])
             .arg(frame("cloD01158"))
             .output()
             .expect("the binary runs");
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        serde_json::from_slice(&out.stdout).expect("features prints JSON")
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{stderr}");
+        (serde_json::from_slice(&out.stdout).expect("features prints JSON"), stderr)
     };
+    let run = |backend: &str| run_with_stderr(backend).0;
     let (g, c) = (run("gpu"), run("cpu"));
     assert_eq!(g["backend"], "gpu");
     assert!(g["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{}", g["adapter"]);
@@ -123,7 +125,16 @@ fn features_command_reports_its_backend_and_adapter() {
     assert!(l1(&block(&g, "si"), &block(&c, "si")) <= DENSE_BLOCK_L1);
     // auto takes a hardware GPU, never a software renderer such as lavapipe's llvmpipe.
     let software = clothsort::gpu::GpuEngine::new().unwrap().is_software();
-    assert_eq!(run("auto")["backend"], if software { "cpu" } else { "gpu" });
+    let (auto, stderr) = run_with_stderr("auto");
+    assert_eq!(auto["backend"], if software { "cpu" } else { "gpu" });
+    if software {
+        let note = format!(
+            "note: running on the CPU: the GPU adapter {} is a software renderer",
+            g["adapter"].as_str().unwrap()
+        );
+        assert!(stderr.starts_with(&note), "{stderr}");
+        assert!(clothsort::gpu::GpuEngine::new_hardware().is_err());
+    }
 }
 
 #[test]

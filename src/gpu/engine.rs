@@ -54,13 +54,31 @@ impl GpuEngine {
     /// Fails with [`Error::Input`] when there is no usable adapter (no Vulkan driver: install
     /// `mesa-vulkan-drivers` for lavapipe, or use the CPU path).
     pub fn new() -> Result<GpuEngine> {
-        pollster::block_on(Self::new_async())
+        pollster::block_on(async { Self::open(Self::adapter().await?).await })
     }
 
-    async fn new_async() -> Result<GpuEngine> {
+    /// [`GpuEngine::new`] on a hardware adapter only: a software renderer (lavapipe) is an
+    /// [`Error::Input`] that names it, found before a device is opened on it (which costs
+    /// tens of ms on lavapipe), so `--backend auto` settles on the CPU sooner.
+    pub fn new_hardware() -> Result<GpuEngine> {
+        pollster::block_on(async {
+            let adapter = Self::adapter().await?;
+            let info = adapter.get_info();
+            if info.device_type == wgpu::DeviceType::Cpu {
+                return Err(Error::input(format!(
+                    "the GPU adapter {} is a software renderer, slower than the CPU backend; \
+                     --backend gpu uses it anyway",
+                    info.name
+                )));
+            }
+            Self::open(adapter).await
+        })
+    }
+
+    async fn adapter() -> Result<wgpu::Adapter> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = instance
+        instance
             .request_adapter(&wgpu::RequestAdapterOptions {
                 power_preference: wgpu::PowerPreference::HighPerformance,
                 // Real limits, not bucketed ones: nothing untrusted sees them.
@@ -71,7 +89,10 @@ impl GpuEngine {
                 Error::input(format!(
                     "no GPU adapter found ({e}); install a Vulkan driver or use the CPU path"
                 ))
-            })?;
+            })
+    }
+
+    async fn open(adapter: wgpu::Adapter) -> Result<GpuEngine> {
         let info = adapter.get_info();
         // All of the adapter's limits: the defaults (128 MiB bindings, 8 storage buffers per
         // stage) are lower than what most adapters offer and than what the stages need.
