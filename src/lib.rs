@@ -13,6 +13,7 @@ pub mod experiments;
 pub mod extract;
 pub mod fusion;
 pub mod gpu;
+pub mod gpu_check;
 pub mod io;
 pub mod model;
 pub mod params;

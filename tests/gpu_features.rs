@@ -8,96 +8,64 @@ mod common;
 
 use clothsort::backend::{Backend, BackendChoice};
 use clothsort::cli::{features_of_file, InputArgs};
+use clothsort::gpu_check::{compare_frames, l1_distance, DENSE_BLOCK_L1};
 use clothsort::io::DEFAULT_MAX_PIXELS;
 use clothsort::params::CheckedParams;
 use clothsort::pipeline::FrameFeatures;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Normalised SI and LBP histograms: at most this L1 distance per block.
-const DENSE_BLOCK_L1: f64 = 1e-3;
-/// TSD: ridge and contour pixel sets may differ in a few pixels (thresholds met to within
-/// f32 rounding), each moving one pair between neighbouring bins.
-const TSD_L1: f64 = 2e-2;
-/// BSP descriptor values: 1e-4 relative or 1e-5 absolute, like every float map.
-const BSP_RELATIVE: f32 = 1e-4;
-const BSP_ABSOLUTE: f32 = 1e-5;
-/// BSP descriptors are sampled on the ridges, so their count may differ by as much.
-const BSP_COUNT_RELATIVE: f64 = 0.02;
-
 fn frame(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("data").join(format!("{name}.png"))
 }
 
-fn features(backend: &Backend, name: &str) -> FrameFeatures {
+fn features(backend: &Backend, name: &str, keep_maps: bool) -> FrameFeatures {
     let input = InputArgs {
         depth_scale: 1.0,
         max_pixels: DEFAULT_MAX_PIXELS,
         params: None,
         backend: BackendChoice::Auto,
     };
-    features_of_file(backend, &frame(name), None, &input, &CheckedParams::default(), false)
+    features_of_file(backend, &frame(name), None, &input, &CheckedParams::default(), keep_maps)
         .unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
-fn l1(a: &[f32], b: &[f32]) -> f64 {
-    assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(&x, &y)| (x as f64 - y as f64).abs()).sum()
-}
-
 #[test]
-fn gpu_and_cpu_blocks_agree_on_the_ctu_frames() {
+fn gpu_and_cpu_agree_on_the_ctu_frames() {
     let Some(gpu) = common::gpu_or_skip() else { return };
     let cpu = Backend::cpu();
     for name in ["cloD00023", "cloD01158", "cloD02321"] {
-        let (g, c) = (features(&gpu, name), features(&cpu, name));
+        let (g, c) = (features(&gpu, name, true), features(&cpu, name, true));
         assert_eq!((g.backend, c.backend), ("gpu", "cpu"));
-        let (si, lbp, tsd) = (
-            l1(&g.blocks.si, &c.blocks.si),
-            l1(&g.blocks.lbp, &c.blocks.lbp),
-            l1(&g.blocks.tsd, &c.blocks.tsd),
-        );
-        let bsp = (g.bsp.len() as f64 - c.bsp.len() as f64).abs() / c.bsp.len().max(1) as f64;
-        println!(
-            "{name}: L1 si {si:.2e} lbp {lbp:.2e} tsd {tsd:.2e}; ridges {} vs {}, contours {} \
-             vs {}, bsp {} vs {}",
-            g.ridge_pixels,
-            c.ridge_pixels,
-            g.contour_pixels,
-            c.contour_pixels,
-            g.bsp.len(),
-            c.bsp.len()
-        );
-        assert_eq!(g.heights.garment, c.heights.garment, "{name}: garment masks differ");
-        assert!(si <= DENSE_BLOCK_L1, "{name}: SI blocks differ by {si}");
-        assert!(lbp <= DENSE_BLOCK_L1 * 3.0, "{name}: LBP blocks (3 levels) differ by {lbp}");
-        assert!(tsd <= TSD_L1, "{name}: TSD blocks differ by {tsd}");
-        assert!(bsp <= BSP_COUNT_RELATIVE, "{name}: BSP counts differ by {bsp}");
-        if g.bsp.len() == c.bsp.len() {
-            // Same centres: the descriptors themselves within the float-map tolerance.
-            let worst =
-                g.bsp.iter().flatten().zip(c.bsp.iter().flatten()).fold(0f32, |m, (a, b)| {
-                    m.max((a - b).abs() / b.abs().max(BSP_ABSOLUTE / BSP_RELATIVE))
-                });
-            println!("{name}: BSP descriptors max scaled difference {worst:.2e}");
-            assert!(worst <= BSP_RELATIVE, "{name}: BSP descriptors differ by {worst}");
+        let checks = compare_frames(&g, &c);
+        // Maps, blocks, BSP and FINDDD: what `check-gpu` reports.
+        assert_eq!(checks.len(), 14, "{checks:?}");
+        for check in &checks {
+            println!("{name}: {} {:.2e} (limit {:.0e})", check.name, check.value, check.limit);
+            assert!(check.passed(), "{name}: {check:?}");
         }
-        // FINDDD: the same regions (one garment mask), each descriptor within the
-        // conformance tolerance (1e-4 relative or 1e-5 absolute per value).
-        assert_eq!(g.finddd.len(), c.finddd.len(), "{name}: FINDDD region counts differ");
         assert!(!c.finddd.is_empty(), "{name}: no FINDDD region");
-        let worst = g
-            .finddd
-            .iter()
-            .flatten()
-            .zip(c.finddd.iter().flatten())
-            .fold(0f32, |m, (a, b)| m.max((a - b).abs() / b.abs().max(0.1)));
-        println!(
-            "{name}: {} FINDDD descriptors, max scaled difference {worst:.2e}",
-            c.finddd.len()
-        );
-        assert!(worst <= 1e-4, "{name}: FINDDD descriptors differ by {worst}");
     }
+}
+
+#[test]
+fn check_gpu_command_passes_on_this_adapter() {
+    let Some(_) = common::gpu_or_skip() else { return };
+    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
+        .args(["check-gpu", "--json"])
+        .arg(frame("cloD02321"))
+        .output()
+        .expect("the binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("check-gpu prints JSON");
+    assert_eq!(v["passed"], true, "{v}");
+    assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{v}");
+    let frames = v["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 1);
+    let checks = frames[0]["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 14, "{v}");
+    assert!(checks.iter().all(|c| c["passed"] == true && c["value"].as_f64().is_some()), "{v}");
 }
 
 #[test]
@@ -122,7 +90,7 @@ fn features_command_reports_its_backend_and_adapter() {
     let block = |v: &serde_json::Value, b: &str| -> Vec<f32> {
         v["blocks"][b].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
     };
-    assert!(l1(&block(&g, "si"), &block(&c, "si")) <= DENSE_BLOCK_L1);
+    assert!(l1_distance(&block(&g, "si"), &block(&c, "si")) <= DENSE_BLOCK_L1);
     // auto takes a hardware GPU, never a software renderer such as lavapipe's llvmpipe.
     let software = clothsort::gpu::GpuEngine::new().unwrap().is_software();
     let (auto, stderr) = run_with_stderr("auto");
@@ -139,6 +107,16 @@ fn features_command_reports_its_backend_and_adapter() {
 
 #[test]
 fn gpu_backend_without_an_adapter_is_a_one_line_error() {
+    // check-gpu needs the GPU as much as --backend gpu does.
+    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
+        .arg("check-gpu")
+        .env("WGPU_BACKEND", "metal")
+        .output()
+        .expect("the binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("no GPU adapter"), "{stderr}");
     // A backend this build does not compile in: wgpu then finds no adapter.
     let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
         .args(["features", "--backend", "gpu"])
@@ -168,10 +146,10 @@ fn gpu_backend_without_an_adapter_is_a_one_line_error() {
 fn a_second_frame_reuses_the_first_frames_buffers() {
     let Some(gpu) = common::gpu_or_skip() else { return };
     let engine = gpu.engine().expect("a GPU backend has an engine");
-    let first = features(&gpu, "cloD01158");
+    let first = features(&gpu, "cloD01158", false);
     let pooled = engine.pooled_buffers();
     assert!(pooled > 10, "only {pooled} buffers back in the pool after a frame");
-    let second = features(&gpu, "cloD01158");
+    let second = features(&gpu, "cloD01158", false);
     // Same frame, same buffers: nothing new was allocated, nothing was lost.
     assert_eq!(engine.pooled_buffers(), pooled);
     assert_eq!(first.blocks, second.blocks);

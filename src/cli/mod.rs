@@ -12,11 +12,13 @@ use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
 use std::path::{Path, PathBuf};
 
+mod check_gpu;
 mod experiments;
 mod learn;
 mod serve;
 mod sort;
 mod synth;
+pub use check_gpu::CheckGpuArgs;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
 pub use serve::ServeArgs;
@@ -60,6 +62,9 @@ pub enum Command {
     SortSim(SortSimArgs),
     /// Answers classification requests over HTTP with a model loaded once (see README).
     Serve(ServeArgs),
+    /// Compares this machine's GPU backend with the CPU reference on real depth maps (default:
+    /// the bundled CTU frames), check by check with the conformance tolerances.
+    CheckGpu(CheckGpuArgs),
 }
 
 #[derive(Args, Debug)]
@@ -179,6 +184,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::SortScene(a) => sort::sort_scene_command(&a),
         Command::SortSim(a) => sort::sort_sim_command(&a),
         Command::Serve(a) => serve::serve_command(&a),
+        Command::CheckGpu(a) => check_gpu::check_gpu_command(&a),
         Command::Params(a) => {
             print!("{}", FeatureParams::default().to_text(a.json));
             Ok(())
@@ -227,7 +233,7 @@ fn features(a: &FeaturesArgs) -> Result<()> {
 }
 
 /// The three real CTU depth maps (ASUS Xtion, mm), embedded so `demo` runs from anywhere.
-const DEMO_FRAMES: [(&str, &str, &[u8]); 3] = [
+pub(crate) const DEMO_FRAMES: [(&str, &str, &[u8]); 3] = [
     ("cloD01158", "polo, wrinkled", include_bytes!("../../tests/data/cloD01158.png")),
     ("cloD00023", "trousers, flat", include_bytes!("../../tests/data/cloD00023.png")),
     ("cloD02321", "trousers, folded", include_bytes!("../../tests/data/cloD02321.png")),

@@ -1,0 +1,170 @@
+//! `clothsort check-gpu`: this machine's GPU against the CPU reference on real depth maps,
+//! before trusting it with frames (a new driver, a new card). Needs no Rust toolchain or
+//! repository: the three CTU frames are in the binary.
+
+use super::{load_params, DEMO_FRAMES};
+use crate::backend::{Backend, BackendChoice};
+use crate::error::{Error, Result};
+use crate::gpu_check::{compare_frames, Check};
+use crate::io::{DepthReadOptions, DEFAULT_MAX_PIXELS};
+use crate::pipeline::features_of_files;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct CheckGpuArgs {
+    /// Depth maps to check (default: the three bundled CTU frames).
+    pub depth: Vec<PathBuf>,
+    /// Mask PNG per depth map, in the same order (0 background, 1 table, 2 garment).
+    #[arg(long)]
+    pub mask: Vec<PathBuf>,
+    /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
+    #[arg(long, default_value_t = 1.0)]
+    pub depth_scale: f32,
+    /// Refuse frames with more pixels than this.
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// TOML or JSON file overriding stage parameters (see `clothsort params`).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One frame's checks and how long each backend took on it.
+struct FrameReport {
+    name: String,
+    checks: Vec<Check>,
+    cpu_ms: f64,
+    gpu_ms: f64,
+}
+
+pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
+    if !a.mask.is_empty() && a.mask.len() != a.depth.len() {
+        return Err(Error::parameter(format!(
+            "{} --mask for {} depth maps: give one per depth map or none",
+            a.mask.len(),
+            a.depth.len()
+        )));
+    }
+    let params = load_params(a.params.as_deref())?;
+    let gpu = Backend::open(BackendChoice::Gpu)?;
+    let adapter = gpu.adapter().unwrap_or("?").to_owned();
+    let scratch = tempfile::tempdir().map_err(|e| Error::io(&std::env::temp_dir(), e))?;
+    let frames: Vec<(String, PathBuf, Option<PathBuf>)> = if a.depth.is_empty() {
+        let mut frames = Vec::new();
+        for (name, _, bytes) in DEMO_FRAMES {
+            let path = scratch.path().join(format!("{name}.png"));
+            std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
+            frames.push((name.to_owned(), path, None));
+        }
+        frames
+    } else {
+        let masks = a.mask.iter().cloned().map(Some).chain(std::iter::repeat(None));
+        a.depth.iter().zip(masks).map(|(d, m)| (d.display().to_string(), d.clone(), m)).collect()
+    };
+    let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
+    let bar = ProgressBar::new(frames.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames on both backends, eta {eta}")
+            .expect("progress template is valid"),
+    );
+    let cpu = Backend::cpu();
+    let mut reports = Vec::new();
+    for (i, (name, depth, mask)) in frames.iter().enumerate() {
+        let run = |backend: &Backend| -> Result<(crate::pipeline::FrameFeatures, f64)> {
+            let start = Instant::now();
+            let f = features_of_files(backend, depth, mask.as_deref(), &read, &params, true)?;
+            Ok((f, start.elapsed().as_secs_f64() * 1e3))
+        };
+        if i == 0 {
+            // Builds the pipelines, so that the times below are those of a warm device.
+            run(&gpu)?;
+        }
+        let (c, cpu_ms) = run(&cpu)?;
+        let (g, gpu_ms) = run(&gpu)?;
+        reports.push(FrameReport {
+            name: name.clone(),
+            checks: compare_frames(&g, &c),
+            cpu_ms,
+            gpu_ms,
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if a.json {
+        println!("{}", report_json(&adapter, &reports));
+    } else {
+        print!("{}", report_text(&adapter, &reports));
+    }
+    let total: usize = reports.iter().map(|r| r.checks.len()).sum();
+    let failed: Vec<String> = reports
+        .iter()
+        .flat_map(|r| r.checks.iter().filter(|c| !c.passed()).map(move |c| (r, c)))
+        .map(|(r, c)| format!("{} {} {:.2e} > {:.0e}", r.name, c.name, c.value, c.limit))
+        .collect();
+    match failed.first() {
+        None => Ok(()),
+        Some(first) => Err(Error::input(format!(
+            "{adapter} disagrees with the CPU on {} of {total} checks (first: {first})",
+            failed.len()
+        ))),
+    }
+}
+
+fn report_text(adapter: &str, reports: &[FrameReport]) -> String {
+    let mut out = format!("GPU adapter: {adapter}\n");
+    for r in reports {
+        out += &format!(
+            "\n{}: CPU {:.0} ms, GPU {:.0} ms (warm, reading the file included)\n",
+            r.name, r.cpu_ms, r.gpu_ms
+        );
+        for c in &r.checks {
+            let verdict = match (c.compared, c.passed()) {
+                (false, _) => "not compared (counts differ)",
+                (true, true) => "ok",
+                (true, false) => "FAILED",
+            };
+            let (value, limit) = (number(c.value), number(c.limit));
+            out += &format!("  {:<36} {value:>9}  limit {limit:>6}  {verdict}\n", c.name);
+        }
+    }
+    let (total, passed) = reports
+        .iter()
+        .flat_map(|r| &r.checks)
+        .fold((0, 0), |(t, p), c| (t + 1, p + c.passed() as usize));
+    out += &format!("\n{passed} of {total} checks within tolerance\n");
+    out
+}
+
+/// A count as an integer, anything else in scientific notation.
+fn number(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+fn report_json(adapter: &str, reports: &[FrameReport]) -> serde_json::Value {
+    let frames: Vec<_> = reports
+        .iter()
+        .map(|r| {
+            json!({
+                "depth": r.name, "cpu_ms": r.cpu_ms, "gpu_ms": r.gpu_ms,
+                "passed": r.checks.iter().all(Check::passed),
+                // serde_json writes an infinite value as null.
+                "checks": r.checks.iter().map(|c| json!({
+                    "name": c.name, "value": c.value, "limit": c.limit,
+                    "compared": c.compared, "passed": c.passed(),
+                })).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let passed = reports.iter().all(|r| r.checks.iter().all(Check::passed));
+    json!({ "adapter": adapter, "passed": passed, "frames": frames })
+}

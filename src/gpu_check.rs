@@ -1,0 +1,243 @@
+//! One frame's GPU features against its CPU features, check by check, with the tolerances of
+//! the conformance tests: what `clothsort check-gpu` reports for an adapter, and what
+//! `tests/gpu_features.rs` asserts on lavapipe.
+//!
+//! Every check is a value that must not exceed its limit: a count of differing pixels, a
+//! fraction, an L1 distance or a worst scaled difference (`|gpu - cpu| / max(|cpu|, floor)`,
+//! i.e. 1e-4 relative or, below the floor, absolute). Drivers may round `atan2` and a few
+//! thresholds differently, so class maps and pixel sets are compared by agreement ratio.
+
+use crate::pipeline::FrameFeatures;
+use kernels_ref::grid::Grid;
+
+/// Float maps and descriptors: at most 1e-4 relative, or 1e-5 absolute below 0.1.
+pub const FLOAT_RELATIVE: f64 = 1e-4;
+const FLOAT_FLOOR: f64 = 0.1;
+/// Shape-index classes: at most this fraction of the pixels may differ.
+pub const CLASS_DISAGREEMENT: f64 = 1e-3;
+/// Ridge and contour sets: differing pixels as a fraction of the CPU's set (thresholds met
+/// to within f32 rounding may move a few).
+pub const PIXEL_SET_DISAGREEMENT: f64 = 0.02;
+/// Normalised SI histogram: at most this L1 distance (LBP's three levels: three times it).
+pub const DENSE_BLOCK_L1: f64 = 1e-3;
+/// TSD: a ridge or contour pixel that moves shifts one pair between neighbouring bins.
+pub const TSD_L1: f64 = 2e-2;
+/// BSP descriptors are sampled on the ridges, so their count may differ by as much.
+pub const BSP_COUNT_RELATIVE: f64 = 0.02;
+
+/// One comparison of a GPU result with the CPU's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Check {
+    /// What is compared, e.g. "height map" or "BSP descriptors".
+    pub name: &'static str,
+    /// How far apart they are (see the module documentation); infinite where they cannot be
+    /// paired (a pixel finite on one side only).
+    pub value: f64,
+    pub limit: f64,
+    /// False where the value does not apply (BSP descriptors of two sets of different
+    /// sizes): the check then passes on the count alone.
+    pub compared: bool,
+}
+
+impl Check {
+    fn new(name: &'static str, value: f64, limit: f64) -> Check {
+        Check { name, value, limit, compared: true }
+    }
+
+    pub fn passed(&self) -> bool {
+        !self.compared || self.value <= self.limit
+    }
+}
+
+/// The checks of `gpu` against `cpu`, two results of the same frame with the same
+/// parameters. The map checks need both computed with their maps kept.
+pub fn compare_frames(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<Check> {
+    let (g, c) = (&gpu.heights, &cpu.heights);
+    let mut checks = vec![
+        Check::new("garment pixels differing", differing(&g.garment, &c.garment) as f64, 0.0),
+        Check::new("height map", worst_scaled(g.height.data(), c.height.data()), FLOAT_RELATIVE),
+    ];
+    if let (Some(gm), Some(cm)) = (&gpu.maps, &cpu.maps) {
+        let (gs, cs) = (&gm.surface, &cm.surface);
+        let surface = [
+            (&gs.z, &cs.z),
+            (&gs.zx, &cs.zx),
+            (&gs.zy, &cs.zy),
+            (&gs.zxx, &cs.zxx),
+            (&gs.zxy, &cs.zxy),
+            (&gs.zyy, &cs.zyy),
+        ]
+        .iter()
+        .map(|(a, b)| worst_scaled(a.data(), b.data()))
+        .fold(0.0, f64::max);
+        let pixels = cm.classes.data().len().max(1) as f64;
+        let set = |a: &Grid<bool>, b: &Grid<bool>| differing(a, b) as f64 / b.count().max(1) as f64;
+        checks.extend([
+            Check::new("B-spline surface and derivatives", surface, FLOAT_RELATIVE),
+            Check::new(
+                "shape index",
+                worst_scaled(gm.shape_index.data(), cm.shape_index.data()),
+                FLOAT_RELATIVE,
+            ),
+            Check::new(
+                "shape classes differing (fraction)",
+                differing(&gm.classes, &cm.classes) as f64 / pixels,
+                CLASS_DISAGREEMENT,
+            ),
+            Check::new(
+                "ridge pixels differing (fraction)",
+                set(&gm.ridges, &cm.ridges),
+                PIXEL_SET_DISAGREEMENT,
+            ),
+            Check::new(
+                "contour pixels differing (fraction)",
+                set(&gm.contours, &cm.contours),
+                PIXEL_SET_DISAGREEMENT,
+            ),
+        ]);
+    }
+    let (gb, cb) = (&gpu.blocks, &cpu.blocks);
+    let bsp_count =
+        (gpu.bsp.len() as f64 - cpu.bsp.len() as f64).abs() / cpu.bsp.len().max(1) as f64;
+    let same_centres = gpu.bsp.len() == cpu.bsp.len();
+    checks.extend([
+        Check::new("SI block L1", l1_distance(&gb.si, &cb.si), DENSE_BLOCK_L1),
+        Check::new("LBP block L1", l1_distance(&gb.lbp, &cb.lbp), 3.0 * DENSE_BLOCK_L1),
+        Check::new("TSD block L1", l1_distance(&gb.tsd, &cb.tsd), TSD_L1),
+        Check::new("BSP count (relative)", bsp_count, BSP_COUNT_RELATIVE),
+        Check {
+            compared: same_centres,
+            ..Check::new(
+                "BSP descriptors",
+                if same_centres {
+                    worst_scaled(gpu.bsp.as_flattened(), cpu.bsp.as_flattened())
+                } else {
+                    0.0
+                },
+                FLOAT_RELATIVE,
+            )
+        },
+        Check::new(
+            "FINDDD regions differing",
+            (gpu.finddd.len() as f64 - cpu.finddd.len() as f64).abs(),
+            0.0,
+        ),
+    ]);
+    if gpu.finddd.len() == cpu.finddd.len() {
+        let worst = worst_scaled(gpu.finddd.as_flattened(), cpu.finddd.as_flattened());
+        checks.push(Check::new("FINDDD descriptors", worst, FLOAT_RELATIVE));
+    }
+    checks
+}
+
+/// `max |a - b| / max(|b|, floor)` over the pairs; NaN on both sides agrees, NaN or an
+/// infinity on one side only is infinitely far; different lengths too.
+pub fn worst_scaled(a: &[f32], b: &[f32]) -> f64 {
+    if a.len() != b.len() {
+        return f64::INFINITY;
+    }
+    a.iter().zip(b).fold(0.0, |worst, (&x, &y)| {
+        let (x, y) = (x as f64, y as f64);
+        let d = match (x.is_finite(), y.is_finite()) {
+            (true, true) => (x - y).abs() / y.abs().max(FLOAT_FLOOR),
+            (false, false) if x.is_nan() == y.is_nan() && (x.is_nan() || x == y) => 0.0,
+            _ => f64::INFINITY,
+        };
+        worst.max(d)
+    })
+}
+
+/// `sum |a - b|`; infinite for different lengths.
+pub fn l1_distance(a: &[f32], b: &[f32]) -> f64 {
+    if a.len() != b.len() {
+        return f64::INFINITY;
+    }
+    a.iter().zip(b).map(|(&x, &y)| (x as f64 - y as f64).abs()).sum()
+}
+
+/// Cells that differ; every cell when the sizes differ.
+fn differing<T: PartialEq>(a: &Grid<T>, b: &Grid<T>) -> usize {
+    if (a.width(), a.height()) != (b.width(), b.height()) {
+        return a.data().len().max(b.data().len());
+    }
+    a.data().iter().zip(b.data()).filter(|(x, y)| x != y).count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scaled_differences_are_relative_above_the_floor_and_absolute_below() {
+        assert_eq!(worst_scaled(&[10.0, 0.0], &[10.0, 0.0]), 0.0);
+        let relative = worst_scaled(&[10.001], &[10.0]);
+        assert!((relative - 1e-4).abs() < 1e-6, "{relative}");
+        let absolute = worst_scaled(&[1e-5], &[0.0]);
+        assert!((absolute - 1e-4).abs() < 1e-9, "{absolute}");
+        assert_eq!(worst_scaled(&[f32::NAN], &[f32::NAN]), 0.0);
+        assert_eq!(worst_scaled(&[f32::NAN], &[1.0]), f64::INFINITY);
+        assert_eq!(worst_scaled(&[f32::INFINITY], &[f32::NEG_INFINITY]), f64::INFINITY);
+        assert_eq!(worst_scaled(&[1.0], &[1.0, 2.0]), f64::INFINITY);
+    }
+
+    fn ctu_frame() -> FrameFeatures {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/cloD02321.png");
+        let read = crate::io::DepthReadOptions::default();
+        let params = crate::params::CheckedParams::default();
+        let cpu = crate::backend::Backend::cpu();
+        crate::pipeline::features_of_files(&cpu, &path, None, &read, &params, true).unwrap()
+    }
+
+    fn failing(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<&'static str> {
+        compare_frames(gpu, cpu).into_iter().filter(|c| !c.passed()).map(|c| c.name).collect()
+    }
+
+    #[test]
+    fn each_kind_of_disagreement_fails_its_own_check() {
+        let cpu = ctu_frame();
+        let same = compare_frames(&cpu, &cpu);
+        assert_eq!(same.len(), 14);
+        assert!(same.iter().all(|c| c.passed() && c.value == 0.0), "{same:?}");
+
+        let mut gpu = cpu.clone();
+        gpu.bsp[7][12] *= 1.001;
+        assert_eq!(failing(&gpu, &cpu), ["BSP descriptors"]);
+
+        let mut gpu = cpu.clone();
+        let x = gpu.heights.height.data().iter().position(|h| h.is_finite()).unwrap();
+        gpu.heights.height.data_mut()[x] = f32::NAN;
+        assert_eq!(failing(&gpu, &cpu), ["height map"]);
+
+        let mut gpu = cpu.clone();
+        let maps = gpu.maps.as_mut().unwrap();
+        let ridge = maps.ridges.data().iter().position(|&r| r).unwrap();
+        let n = cpu.maps.as_ref().unwrap().ridges.count();
+        // More than 2% of the ridge set moved: removed from where it was, added where it was not.
+        for r in maps.ridges.data_mut().iter_mut().skip(ridge).take(n / 40 + 1) {
+            *r = !*r;
+        }
+        assert_eq!(failing(&gpu, &cpu), ["ridge pixels differing (fraction)"]);
+
+        let mut gpu = cpu.clone();
+        gpu.bsp.pop();
+        let checks = compare_frames(&gpu, &cpu);
+        let descriptors = checks.iter().find(|c| c.name == "BSP descriptors").unwrap();
+        assert!(!descriptors.compared && descriptors.passed(), "one descriptor fewer is within 2%");
+        gpu.bsp.truncate(cpu.bsp.len() * 9 / 10);
+        assert_eq!(failing(&gpu, &cpu), ["BSP count (relative)"]);
+
+        let mut gpu = cpu.clone();
+        gpu.blocks.lbp[3] += 0.01;
+        gpu.finddd.pop();
+        assert_eq!(failing(&gpu, &cpu), ["LBP block L1", "FINDDD regions differing"]);
+    }
+
+    #[test]
+    fn a_check_not_compared_passes_on_its_own() {
+        let mut check = Check::new("BSP descriptors", 1.0, FLOAT_RELATIVE);
+        assert!(!check.passed());
+        check.compared = false;
+        assert!(check.passed());
+    }
+}
