@@ -15,8 +15,8 @@ use crate::error::{Error, Result};
 use crate::io::{write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest, ManifestFrame};
 use crate::params::CheckedParams;
 use crate::pipeline::features_of_files;
+use crate::progress::progress_bar;
 use crate::report::features_json;
-use indicatif::{ProgressBar, ProgressStyle};
 use kernels_ref::finddd::FINDDD_DIMS;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -91,11 +91,7 @@ pub fn extract(
     let key = |f: &ManifestFrame| frame_key(manifest_dir, &f.depth);
     let todo: Vec<&ManifestFrame> =
         mine.iter().copied().filter(|f| !is_done(&frames_dir, &key(f))).collect();
-    let bar = ProgressBar::new(todo.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let bar = progress_bar(todo.len(), "frames", true);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs)
         .build()

@@ -19,6 +19,7 @@ pub mod model;
 pub mod params;
 pub mod pipeline;
 pub mod plot;
+pub mod progress;
 pub mod recogniser;
 pub mod report;
 pub mod scaler;

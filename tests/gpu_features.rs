@@ -6,12 +6,11 @@
 
 mod common;
 
-use clothsort::backend::{Backend, BackendChoice};
-use clothsort::cli::{features_of_file, InputArgs};
+use clothsort::backend::Backend;
 use clothsort::gpu_check::{compare_frames, l1_distance, DENSE_BLOCK_L1};
-use clothsort::io::DEFAULT_MAX_PIXELS;
+use clothsort::io::DepthReadOptions;
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::FrameFeatures;
+use clothsort::pipeline::{features_of_files, FrameFeatures};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -20,13 +19,8 @@ fn frame(name: &str) -> PathBuf {
 }
 
 fn features(backend: &Backend, name: &str, keep_maps: bool) -> FrameFeatures {
-    let input = InputArgs {
-        depth_scale: 1.0,
-        max_pixels: DEFAULT_MAX_PIXELS,
-        params: None,
-        backend: BackendChoice::Auto,
-    };
-    features_of_file(backend, &frame(name), None, &input, &CheckedParams::default(), keep_maps)
+    let (read, params) = (DepthReadOptions::default(), CheckedParams::default());
+    features_of_files(backend, &frame(name), None, &read, &params, keep_maps)
         .unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
@@ -105,36 +99,30 @@ fn features_command_reports_its_backend_and_adapter() {
     }
 }
 
+/// The binary with `args` where wgpu finds no adapter: a backend this build does not compile
+/// in.
+fn without_an_adapter(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_clothsort"))
+        .args(args)
+        .env("WGPU_BACKEND", "metal")
+        .output()
+        .expect("the binary runs")
+}
+
 #[test]
 fn gpu_backend_without_an_adapter_is_a_one_line_error() {
+    let polo = frame("cloD01158");
+    let polo = polo.to_str().unwrap();
     // check-gpu needs the GPU as much as --backend gpu does.
-    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
-        .arg("check-gpu")
-        .env("WGPU_BACKEND", "metal")
-        .output()
-        .expect("the binary runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("no GPU adapter"), "{stderr}");
-    // A backend this build does not compile in: wgpu then finds no adapter.
-    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
-        .args(["features", "--backend", "gpu"])
-        .arg(frame("cloD01158"))
-        .env("WGPU_BACKEND", "metal")
-        .output()
-        .expect("the binary runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("no GPU adapter"), "{stderr}");
+    for args in [&["features", "--backend", "gpu", polo][..], &["check-gpu"]] {
+        let out = without_an_adapter(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains("no GPU adapter"), "{args:?}: {stderr}");
+    }
     // auto falls back to the CPU and says so once.
-    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
-        .args(["features", "--backend", "auto"])
-        .arg(frame("cloD01158"))
-        .env("WGPU_BACKEND", "metal")
-        .output()
-        .expect("the binary runs");
+    let out = without_an_adapter(&["features", "--backend", "auto", polo]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert_eq!(stderr.matches("running on the CPU").count(), 1, "{stderr}");

@@ -4,11 +4,10 @@
 
 mod common;
 
-use clothsort::backend::{Backend, BackendChoice};
-use clothsort::cli::{features_of_file, InputArgs};
-use clothsort::io::DEFAULT_MAX_PIXELS;
+use clothsort::backend::Backend;
+use clothsort::io::DepthReadOptions;
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::FrameFeatures;
+use clothsort::pipeline::{features_of_files, FrameFeatures};
 use common::*;
 use std::sync::OnceLock;
 
@@ -17,18 +16,13 @@ const FLAT: &str = "cloD00023";
 const FOLDED: &str = "cloD02321";
 const FRAMES: [&str; 3] = [POLO, FLAT, FOLDED];
 
-fn input() -> InputArgs {
-    InputArgs {
-        depth_scale: 1.0,
-        max_pixels: DEFAULT_MAX_PIXELS,
-        params: None,
-        backend: BackendChoice::Cpu,
-    }
+fn read() -> DepthReadOptions {
+    DepthReadOptions::default()
 }
 
 fn extract(name: &str) -> FrameFeatures {
     let cpu = Backend::cpu();
-    features_of_file(&cpu, &real_frame(name), None, &input(), &CheckedParams::default(), true)
+    features_of_files(&cpu, &real_frame(name), None, &read(), &CheckedParams::default(), true)
         .unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
@@ -159,7 +153,7 @@ fn pipeline_is_deterministic() {
 fn skipping_finddd_changes_nothing_else() {
     let params = CheckedParams::default().with_finddd(false);
     let skipped =
-        features_of_file(&Backend::cpu(), &real_frame(POLO), None, &input(), &params, false)
+        features_of_files(&Backend::cpu(), &real_frame(POLO), None, &read(), &params, false)
             .unwrap();
     let full = frame(POLO);
     assert!(skipped.finddd.is_empty());

@@ -2,14 +2,13 @@
 //! before trusting it with frames (a new driver, a new card). Needs no Rust toolchain or
 //! repository: the three CTU frames are in the binary.
 
-use super::{load_params, DEMO_FRAMES};
+use super::{check_masks, load_params, ReadArgs, DEMO_FRAMES};
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::gpu_check::{compare_frames, Check};
-use crate::io::{DepthReadOptions, DEFAULT_MAX_PIXELS};
 use crate::pipeline::features_of_files;
+use crate::progress::progress_bar;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,12 +20,8 @@ pub struct CheckGpuArgs {
     /// Mask PNG per depth map, in the same order (0 background, 1 table, 2 garment).
     #[arg(long)]
     pub mask: Vec<PathBuf>,
-    /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
-    #[arg(long, default_value_t = 1.0)]
-    pub depth_scale: f32,
-    /// Refuse frames with more pixels than this.
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
+    #[command(flatten)]
+    pub read: ReadArgs,
     /// TOML or JSON file overriding stage parameters (see `clothsort params`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -44,13 +39,7 @@ struct FrameReport {
 }
 
 pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
-    if !a.mask.is_empty() && a.mask.len() != a.depth.len() {
-        return Err(Error::parameter(format!(
-            "{} --mask for {} depth maps: give one per depth map or none",
-            a.mask.len(),
-            a.depth.len()
-        )));
-    }
+    check_masks(&a.mask, &a.depth)?;
     let params = load_params(a.params.as_deref())?;
     let gpu = Backend::open(BackendChoice::Gpu)?;
     let adapter = gpu.adapter().unwrap_or("?").to_owned();
@@ -67,12 +56,8 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
         let masks = a.mask.iter().cloned().map(Some).chain(std::iter::repeat(None));
         a.depth.iter().zip(masks).map(|(d, m)| (d.display().to_string(), d.clone(), m)).collect()
     };
-    let read = DepthReadOptions { depth_scale_mm: a.depth_scale, max_pixels: a.max_pixels };
-    let bar = ProgressBar::new(frames.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} frames on both backends, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let read = a.read.read_options();
+    let bar = progress_bar(frames.len(), "frames on both backends", true);
     let cpu = Backend::cpu();
     let mut reports = Vec::new();
     for (i, (name, depth, mask)) in frames.iter().enumerate() {

@@ -1,6 +1,6 @@
 //! `eval`, `train` and `classify`: from per-frame features to categories.
 
-use super::{load_params, ComputeArgs, FrameArgs};
+use super::{check_masks, load_params, ComputeArgs, FrameArgs};
 use crate::backend::Backend;
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
@@ -268,16 +268,10 @@ pub struct ClassifyArgs {
 }
 
 pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
-    if !a.mask.is_empty() && a.mask.len() != a.depth.len() {
-        return Err(Error::parameter(format!(
-            "{} --mask for {} depth maps: give one per depth map or none",
-            a.mask.len(),
-            a.depth.len()
-        )));
-    }
+    check_masks(&a.mask, &a.depth)?;
     let model = Model::load(&a.model)?;
     let params = model.frame_params()?;
-    let read = a.frame.read_options();
+    let read = a.frame.read.read_options();
     let recogniser = Recogniser::new(model, Backend::open(a.frame.backend)?)?;
     for (i, depth) in a.depth.iter().enumerate() {
         let mask = a.mask.get(i).map(PathBuf::as_path);

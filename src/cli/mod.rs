@@ -6,7 +6,7 @@ use crate::extract::{extract, ExtractOptions, Shard};
 use crate::io::Manifest;
 use crate::io::{DepthReadOptions, DEFAULT_MAX_PIXELS};
 use crate::params::{CheckedParams, FeatureParams};
-use crate::pipeline::{features_of_files, FrameFeatures};
+use crate::pipeline::features_of_files;
 use crate::report::{features_json, write_maps};
 use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
@@ -82,14 +82,28 @@ pub struct ExtractArgs {
     pub shard: Shard,
 }
 
+/// How a frame is read: the depth unit and the size limit.
 #[derive(Args, Debug, Clone)]
-pub struct InputArgs {
+pub struct ReadArgs {
     /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
     #[arg(long, default_value_t = 1.0)]
     pub depth_scale: f32,
     /// Refuse frames with more pixels than this.
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+}
+
+impl ReadArgs {
+    pub fn read_options(&self) -> DepthReadOptions {
+        DepthReadOptions { depth_scale_mm: self.depth_scale, max_pixels: self.max_pixels }
+    }
+}
+
+/// How `features` reads and processes its frame.
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    #[command(flatten)]
+    pub read: ReadArgs,
     /// TOML or JSON file overriding stage parameters (see `clothsort params`).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -101,24 +115,11 @@ pub struct InputArgs {
 /// How the commands that take a model read and process one frame (`classify`, `sort-scene`).
 #[derive(Args, Debug, Clone)]
 pub struct FrameArgs {
-    /// Millimetres per stored depth unit (0.1 for the paper's robot-head PNGs).
-    #[arg(long, default_value_t = 1.0)]
-    pub depth_scale: f32,
-    /// Refuse frames with more pixels than this.
-    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
-    pub max_pixels: u64,
+    #[command(flatten)]
+    pub read: ReadArgs,
     /// Where the stages run: auto (GPU when an adapter exists), gpu or cpu.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
-}
-
-impl FrameArgs {
-    pub fn read_options(&self) -> crate::io::DepthReadOptions {
-        crate::io::DepthReadOptions {
-            depth_scale_mm: self.depth_scale,
-            max_pixels: self.max_pixels,
-        }
-    }
 }
 
 /// The options of the commands that extract the features of a dataset (`extract`,
@@ -192,6 +193,18 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// `--mask` given once per depth map, or not at all.
+pub(crate) fn check_masks(masks: &[PathBuf], depths: &[PathBuf]) -> Result<()> {
+    if !masks.is_empty() && masks.len() != depths.len() {
+        return Err(Error::parameter(format!(
+            "{} --mask for {} depth maps: give one per depth map or none",
+            masks.len(),
+            depths.len()
+        )));
+    }
+    Ok(())
+}
+
 pub(crate) fn load_params(path: Option<&Path>) -> Result<CheckedParams> {
     match path {
         Some(p) => FeatureParams::from_file(p)?.check(),
@@ -199,30 +212,12 @@ pub(crate) fn load_params(path: Option<&Path>) -> Result<CheckedParams> {
     }
 }
 
-/// Reads a frame (and its mask) and runs the pipeline on it.
-pub fn features_of_file(
-    backend: &Backend,
-    depth: &Path,
-    mask: Option<&Path>,
-    input: &InputArgs,
-    params: &CheckedParams,
-    keep_maps: bool,
-) -> Result<FrameFeatures> {
-    let opts = DepthReadOptions { depth_scale_mm: input.depth_scale, max_pixels: input.max_pixels };
-    features_of_files(backend, depth, mask, &opts, params, keep_maps)
-}
-
 fn features(a: &FeaturesArgs) -> Result<()> {
     let params = load_params(a.input.params.as_deref())?;
     let backend = Backend::open(a.input.backend)?;
-    let f = features_of_file(
-        &backend,
-        &a.depth,
-        a.mask.as_deref(),
-        &a.input,
-        &params,
-        a.maps.is_some(),
-    )?;
+    let read = a.input.read.read_options();
+    let f =
+        features_of_files(&backend, &a.depth, a.mask.as_deref(), &read, &params, a.maps.is_some())?;
     if let Some(dir) = &a.maps {
         write_maps(&f, dir)?;
     }
@@ -281,13 +276,7 @@ fn demo(a: &DemoArgs) -> Result<()> {
     let model = learn::train_model(&frames, &learn)?;
     model.save(&a.out.join("demo.model"))?;
     let params = CheckedParams::default();
-    let read = DepthReadOptions { depth_scale_mm: 1.0, max_pixels: DEFAULT_MAX_PIXELS };
-    let input = InputArgs {
-        depth_scale: 1.0,
-        max_pixels: DEFAULT_MAX_PIXELS,
-        params: None,
-        backend: learn.compute.backend,
-    };
+    let read = DepthReadOptions::default();
     let recogniser = crate::recogniser::Recogniser::new(model, backend.clone())?;
     println!("\nreal CTU frames (ASUS Xtion), classified by the synthetic-data model:");
     println!(
@@ -297,7 +286,7 @@ fn demo(a: &DemoArgs) -> Result<()> {
     for (name, what, bytes) in DEMO_FRAMES {
         let path = scratch.path().join(format!("{name}.png"));
         std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
-        let f = features_of_file(&backend, &path, None, &input, &params, true)?;
+        let f = features_of_files(&backend, &path, None, &read, &params, true)?;
         write_maps(&f, &a.out.join(name))?;
         let v = learn::classify_one(&recogniser, &params, &path, None, &read)?;
         println!(

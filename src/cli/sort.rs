@@ -141,7 +141,7 @@ pub struct SortSceneArgs {
 pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
     let sort = a.sort.params()?;
     let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.frame.backend)?)?;
-    let read = a.frame.read_options();
+    let read = a.frame.read.read_options();
     let (depth, result) = sort_scene_file(
         &recogniser,
         &sort,

@@ -11,9 +11,9 @@ use crate::classifier::{Classifier, Samples};
 use crate::dataset::{FeatureTable, FrameRecord};
 use crate::error::{Error, Result};
 use crate::fusion::{BlockSet, CodebookSettings};
+use crate::progress::progress_bar;
 use crate::scaler::MinMaxScaler;
 use folds::{row_folds, split};
-use indicatif::{ProgressBar, ProgressStyle};
 pub use report::EvalReport;
 pub use rows::{evaluate_rows, EvalTimings, RepeatOutcome, RowSettings, SharedFolds};
 
@@ -64,15 +64,6 @@ fn split_seed(seed: u64, r: usize, k: Option<usize>) -> u64 {
     mix(mix(mix(seed) ^ r as u64) ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
-fn progress(splits: usize, show: bool) -> ProgressBar {
-    let bar = if show { ProgressBar::new(splits as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} splits, eta {eta} {msg}")
-            .expect("progress template is valid"),
-    );
-    bar
-}
-
 /// Item-level cross-validation on frame records.
 pub fn evaluate_frames(frames: &[FrameRecord], s: &EvalSettings, show: bool) -> Result<EvalReport> {
     s.classifier.check()?;
@@ -85,7 +76,7 @@ pub fn evaluate_frames(frames: &[FrameRecord], s: &EvalSettings, show: bool) -> 
     };
     let (labels, _) = label_indices(frames.iter().map(|f| f.category.as_str()));
     let mut report = EvalReport::new(labels, &s.blocks.name(), s.classifier.kind.name());
-    let bar = progress(s.folds * s.repeats, show);
+    let bar = progress_bar(s.folds * s.repeats, "splits", show);
     let todo = [(0..s.repeats).collect()];
     evaluate_rows(frames, &[row], &folds, &todo, &bar, |_, r, outcome| {
         report.add_repeat(r, &outcome);
@@ -111,7 +102,7 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
     if n_folds < 2 {
         return Err(Error::input("the table's `fold` column has fewer than 2 folds"));
     }
-    let bar = progress(n_folds * repeats, show);
+    let bar = progress_bar(n_folds * repeats, "splits", show);
     for r in 0..repeats {
         let fold_of = match &given {
             Some(f) => f.clone(),

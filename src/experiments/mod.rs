@@ -18,7 +18,8 @@ use crate::eval::{evaluate_rows, EvalReport, EvalTimings, RowSettings, SharedFol
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::io::Manifest;
 use crate::params::CheckedParams;
-use indicatif::{ProgressBar, ProgressStyle};
+use crate::progress::progress_bar;
+use indicatif::ProgressBar;
 use plan::{Plan, PlanAtoms};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -111,7 +112,7 @@ pub fn run_experiments(
     let mut timings = EvalTimings::default();
     let pending = pending_work(&plan, &frames, &folds, s)?;
     let total: usize = pending.iter().map(|p| p.work(s.folds)).sum();
-    let bar = progress(total, s.show_progress);
+    let bar = progress_bar(total, "row-splits", s.show_progress);
     for sensor_work in pending {
         bar.set_message(sensor_work.sensor.clone());
         let (rows, spent) = sensor_work.run(&folds, s.repeats, &bar)?;
@@ -267,15 +268,6 @@ fn check_settings(s: &ExperimentSettings) -> Result<()> {
         }
     }
     s.classifier.check()
-}
-
-fn progress(total: usize, show: bool) -> ProgressBar {
-    let bar = if show { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} row-splits, eta {eta} {msg}")
-            .expect("progress template is valid"),
-    );
-    bar
 }
 
 /// Accuracy (%) mean and std of a report.

@@ -19,10 +19,10 @@ use super::scene::{sort_scene, SceneInput, SceneResult, SortParams};
 use crate::error::Result;
 use crate::io::write_png_rgb8;
 use crate::params::CheckedParams;
+use crate::progress::progress_bar;
 use crate::recogniser::Recogniser;
 use crate::synth::pile::{CheckedPileParams, Pile, PileFrame};
 use crate::synth::sensor::DEPTH_UNIT_MM;
-use indicatif::{ProgressBar, ProgressStyle};
 use kernels_ref::grid::Grid;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -171,15 +171,7 @@ pub fn run_sim(
 ) -> Result<SimReport> {
     let p = settings.piles.get();
     let categories = p.categories.clone();
-    let bar = if settings.show_progress {
-        ProgressBar::new((p.piles * p.garments) as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} picks, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let bar = progress_bar(p.piles * p.garments, "picks", settings.show_progress);
     let mut report = SimReport {
         backend: recogniser.backend().name().to_string(),
         per_category: vec![(0, 0); categories.len()],

@@ -26,9 +26,9 @@ pub mod sensor;
 
 use crate::error::{Error, Result};
 use crate::io::{write_png_gray16, write_png_gray8, Manifest, ManifestFrame};
+use crate::progress::progress_bar;
 use crumple::Configuration;
 use garment::{Item, CATEGORIES};
-use indicatif::{ProgressBar, ProgressStyle};
 use kernels_ref::grid::Grid;
 use kernels_ref::plane::Intrinsics;
 use random::{stream, uniform};
@@ -207,11 +207,7 @@ pub fn synthesize(p: &CheckedSynthParams, out: &Path, progress: bool) -> Result<
             std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         }
     }
-    let bar = if progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} configurations, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
+    let bar = progress_bar(jobs.len(), "configurations", progress);
     let rows: Vec<Vec<ManifestFrame>> = jobs
         .par_iter()
         .map(|&(c, i, k)| {

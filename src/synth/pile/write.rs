@@ -3,8 +3,9 @@
 use super::{CheckedPileParams, Pile, PileFrame};
 use crate::error::{Error, Result};
 use crate::io::{write_atomic, write_png_gray16, write_png_gray8};
+use crate::progress::progress_bar;
 use crate::synth::sensor::DEPTH_UNIT_MM;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -62,12 +63,7 @@ pub(super) fn start_pile_run(
         let dir = out.join(s.name());
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     }
-    let bar = if progress { ProgressBar::new(q.piles as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} piles, {per_sec}, eta {eta}")
-            .expect("progress template is valid"),
-    );
-    Ok(bar)
+    Ok(progress_bar(q.piles, "piles", progress))
 }
 
 /// The pile's garments as JSON: item, category, drop order, what covers them, how much of
