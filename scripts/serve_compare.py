@@ -30,7 +30,7 @@ def wait_for(port, server, timeout_s=30.0):
     sys.exit(f"serve did not answer on port {port} within {timeout_s} s")
 
 
-def warm_p50(binary, a, frame, port):
+def warm_latencies(binary, a, frame, port):
     args = [binary, "serve", "--model", a.model, "--backend", a.backend,
             "--listen", f"127.0.0.1:{port}"]
     server = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -47,7 +47,7 @@ def warm_p50(binary, a, frame, port):
                 sys.exit(f"{binary}: HTTP {r.status}: {body[:200]!r}")
             if i:
                 ms.append((time.perf_counter() - t) * 1e3)
-        return statistics.median(ms)
+        return ms
     finally:
         server.terminate()
         server.wait(timeout=30)
@@ -81,14 +81,22 @@ def main():
     frame = open(a.frame, "rb").read()
     keys = ("warm", "cold_same", "cold_auto")
     runs = {b: {k: [] for k in keys} for b in a.binaries}
+    latencies = {b: [] for b in a.binaries}
     for _ in range(a.rounds):
         for b in a.binaries:
-            runs[b]["warm"].append(warm_p50(b, a, frame, a.port))
+            ms = warm_latencies(b, a, frame, a.port)
+            latencies[b] += ms
+            runs[b]["warm"].append(statistics.median(ms))
             runs[b]["cold_same"].append(cold_p50(b, a, a.backend))
             runs[b]["cold_auto"].append(cold_p50(b, a, None))
     for b in a.binaries:
         warm, same, auto = (statistics.median(runs[b][k]) for k in keys)
-        print(f"{b}: warm p50 {warm:.1f} ms | cold {a.backend} {same:.1f} ms ({same / warm:.2f}x)"
+        every = sorted(latencies[b])
+        p99 = every[min(len(every) - 1, round(0.99 * (len(every) - 1)))]
+        # Sequential requests: one at a time, so the rate is one over the mean latency.
+        rate = 1e3 / statistics.mean(every)
+        print(f"{b}: warm p50 {warm:.1f} ms, p99 {p99:.1f} ms, {rate:.2f} frames/s sequential"
+              f" | cold {a.backend} {same:.1f} ms ({same / warm:.2f}x)"
               f" | cold auto {auto:.1f} ms ({auto / warm:.2f}x)")
 
 
