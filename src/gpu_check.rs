@@ -7,6 +7,7 @@
 //! i.e. 1e-4 relative or, below the floor, absolute). Drivers may round `atan2` and a few
 //! thresholds differently, so class maps and pixel sets are compared by agreement ratio.
 
+use crate::error::{Error, Result};
 use crate::pipeline::FrameFeatures;
 use kernels_ref::grid::Grid;
 
@@ -128,6 +129,30 @@ pub fn compare_frames(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<Check> {
         checks.push(Check::new("FINDDD descriptors", worst, FLOAT_RELATIVE));
     }
     checks
+}
+
+/// `Ok` when every check passed; else the one-line error that counts the failures and names
+/// the first, for `(frame, check)` pairs of `adapter`.
+pub fn disagreement<'a>(
+    adapter: &str,
+    checks: impl IntoIterator<Item = (&'a str, &'a Check)>,
+) -> Result<()> {
+    let (mut total, mut failed, mut first) = (0, 0, None);
+    for (frame, c) in checks {
+        total += 1;
+        if !c.passed() {
+            failed += 1;
+            first.get_or_insert_with(|| {
+                format!("{frame} {} {:.2e} > {:.0e}", c.name, c.value, c.limit)
+            });
+        }
+    }
+    match first {
+        None => Ok(()),
+        Some(first) => Err(Error::input(format!(
+            "{adapter} disagrees with the CPU on {failed} of {total} checks (first: {first})"
+        ))),
+    }
 }
 
 /// `max |a - b| / max(|b|, floor)` over the pairs; NaN on both sides agrees, NaN or an

@@ -3,6 +3,7 @@
 //! The stages are defined by the CPU reference crate [`kernels_ref`]; this crate reads inputs,
 //! runs the pipeline, writes results and drives it all from the `clothsort` command line.
 pub mod backend;
+pub mod bundled;
 pub mod classifier;
 pub mod cli;
 pub mod dataset;

@@ -375,6 +375,11 @@ fn oversize_bodies_413_late_answers_504_health_and_metrics() {
     assert_eq!((h["backend"].as_str(), h["adapter"].is_null()), (Some("cpu"), true));
     assert_eq!((h["workers"].as_u64(), h["queue_capacity"].as_u64()), (Some(1), Some(8)));
     assert!(h["uptime_s"].as_f64().unwrap() > 0.0);
+    // The bundled polo ran before the server listened; it is no request.
+    assert_eq!(h["warm_up"]["frame"], "cloD01158", "{h}");
+    assert!(h["warm_up"]["ms"].as_f64().unwrap() > 0.0, "{h}");
+    assert!(h["warm_up"]["gpu_check"].is_null(), "no GPU to check: {h}");
+    assert!(server.log().contains(", warmed up in "), "{}", server.log());
     let m = http::get(server.addr, "/metrics");
     assert!(m.header("content-type").unwrap().starts_with("text/plain; version=0.0.4"));
     let text = m.text();
@@ -396,7 +401,8 @@ fn oversize_bodies_413_late_answers_504_health_and_metrics() {
 
 #[test]
 fn sigterm_answers_the_request_in_flight_then_exits() {
-    let mut server = Server::start(&["--workers", "1"]);
+    let mut server = Server::start(&["--workers", "1", "--no-warm-up"]);
+    assert!(http::get(server.addr, "/v1/health").json().get("warm_up").is_none());
     let polo = std::fs::read(real_frame("cloD01158")).unwrap();
     let addr = server.addr;
     let in_flight = std::thread::spawn(move || http::post(addr, "/v1/classify", &polo));
@@ -423,10 +429,14 @@ fn sigterm_answers_the_request_in_flight_then_exits() {
 fn the_gpu_backend_serves_what_classify_gives_on_it() {
     let Some(_) = gpu_or_skip() else { return };
     // One worker owns the device, whatever --workers says.
-    let server = Server::start(&["--backend", "gpu", "--workers", "4"]);
+    let server = Server::start(&["--backend", "gpu", "--workers", "4", "--check-gpu"]);
     let h = http::get(server.addr, "/v1/health").json();
     assert_eq!((h["backend"].as_str(), h["workers"].as_u64()), (Some("gpu"), Some(1)));
     assert!(h["adapter"].is_string(), "{h}");
+    // The warm-up frame, computed on the CPU too, agreed check by check.
+    let check = &h["warm_up"]["gpu_check"];
+    assert_eq!((check["passed"].as_bool(), check["checks"].as_u64()), (Some(true), Some(14)));
+    assert!(server.log().contains("the GPU agreeing with the CPU"), "{}", server.log());
     let file = "cloD01158.png";
     let cli = cli_classify(&data_dir(), file, &["--backend", "gpu"]).unwrap();
     let served =
@@ -500,6 +510,7 @@ fn bad_settings_fail_before_listening() {
         (vec!["--queue", "0"], "--queue must be at least 1"),
         (vec!["--workers", "0"], "--workers must be at least 1"),
         (vec!["--listen", "nowhere"], "--listen nowhere"),
+        (vec!["--check-gpu", "--no-warm-up"], "cannot be used with"),
     ] {
         let out = Command::new(BIN)
             .args(["serve", "--model", model().to_str().unwrap(), "--backend", "cpu"])

@@ -2,10 +2,11 @@
 //! before trusting it with frames (a new driver, a new card). Needs no Rust toolchain or
 //! repository: the three CTU frames are in the binary.
 
-use super::{check_masks, load_params, ReadArgs, DEMO_FRAMES};
+use super::{check_masks, load_params, ReadArgs};
 use crate::backend::{Backend, BackendChoice};
+use crate::bundled::{write_ctu_frame, CTU_FRAMES};
 use crate::error::{Error, Result};
-use crate::gpu_check::{compare_frames, Check};
+use crate::gpu_check::{compare_frames, disagreement, Check};
 use crate::pipeline::features_of_files;
 use crate::progress::progress_bar;
 use clap::Args;
@@ -46,10 +47,8 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
     let scratch = tempfile::tempdir().map_err(|e| Error::io(&std::env::temp_dir(), e))?;
     let frames: Vec<(String, PathBuf, Option<PathBuf>)> = if a.depth.is_empty() {
         let mut frames = Vec::new();
-        for (name, _, bytes) in DEMO_FRAMES {
-            let path = scratch.path().join(format!("{name}.png"));
-            std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
-            frames.push((name.to_owned(), path, None));
+        for (name, _, _) in CTU_FRAMES {
+            frames.push((name.to_owned(), write_ctu_frame(scratch.path(), name)?, None));
         }
         frames
     } else {
@@ -86,19 +85,8 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
     } else {
         print!("{}", report_text(&adapter, &reports));
     }
-    let total: usize = reports.iter().map(|r| r.checks.len()).sum();
-    let failed: Vec<String> = reports
-        .iter()
-        .flat_map(|r| r.checks.iter().filter(|c| !c.passed()).map(move |c| (r, c)))
-        .map(|(r, c)| format!("{} {} {:.2e} > {:.0e}", r.name, c.name, c.value, c.limit))
-        .collect();
-    match failed.first() {
-        None => Ok(()),
-        Some(first) => Err(Error::input(format!(
-            "{adapter} disagrees with the CPU on {} of {total} checks (first: {first})",
-            failed.len()
-        ))),
-    }
+    let checks = reports.iter().flat_map(|r| r.checks.iter().map(move |c| (r.name.as_str(), c)));
+    disagreement(&adapter, checks)
 }
 
 fn report_text(adapter: &str, reports: &[FrameReport]) -> String {

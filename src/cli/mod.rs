@@ -1,6 +1,7 @@
 //! The `clothsort` command line.
 
 use crate::backend::{Backend, BackendChoice};
+use crate::bundled::{write_ctu_frame, CTU_FRAMES};
 use crate::error::{Error, Result};
 use crate::extract::{extract, ExtractOptions, Shard};
 use crate::io::Manifest;
@@ -227,13 +228,6 @@ fn features(a: &FeaturesArgs) -> Result<()> {
     Ok(())
 }
 
-/// The three real CTU depth maps (ASUS Xtion, mm), embedded so `demo` runs from anywhere.
-pub(crate) const DEMO_FRAMES: [(&str, &str, &[u8]); 3] = [
-    ("cloD01158", "polo, wrinkled", include_bytes!("../../tests/data/cloD01158.png")),
-    ("cloD00023", "trousers, flat", include_bytes!("../../tests/data/cloD00023.png")),
-    ("cloD02321", "trousers, folded", include_bytes!("../../tests/data/cloD02321.png")),
-];
-
 fn demo(a: &DemoArgs) -> Result<()> {
     use crate::eval::{evaluate_frames, EvalSettings};
     use crate::fusion::BlockSet;
@@ -283,9 +277,8 @@ fn demo(a: &DemoArgs) -> Result<()> {
         "{:<10} {:<17} {:>8} {:>7} {:>6}  {:<8} dominant shape classes",
         "frame", "garment", "pixels", "ridges", "ms", "category"
     );
-    for (name, what, bytes) in DEMO_FRAMES {
-        let path = scratch.path().join(format!("{name}.png"));
-        std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
+    for (name, what, _) in CTU_FRAMES {
+        let path = write_ctu_frame(scratch.path(), name)?;
         let f = features_of_files(&backend, &path, None, &read, &params, true)?;
         write_maps(&f, &a.out.join(name))?;
         let v = learn::classify_one(&recogniser, &params, &path, None, &read)?;

@@ -38,6 +38,14 @@ pub struct ServeArgs {
     /// `/v1/sort-scene`'s parameters, as `sort-scene` takes them.
     #[command(flatten)]
     pub sort: SortParamArgs,
+    /// Do not compute a bundled frame before listening (the first request then builds the
+    /// GPU pipelines).
+    #[arg(long)]
+    pub no_warm_up: bool,
+    /// On a GPU backend, compare the warm-up frame with the CPU reference (as `check-gpu`
+    /// does) and refuse to start when they disagree.
+    #[arg(long, conflicts_with = "no_warm_up")]
+    pub check_gpu: bool,
 }
 
 pub fn serve_command(a: &ServeArgs) -> Result<()> {
@@ -55,5 +63,7 @@ pub fn serve_command(a: &ServeArgs) -> Result<()> {
         deadline: Duration::from_millis(a.deadline_ms),
         max_pixels: a.max_pixels,
         sort: a.sort.params()?,
+        warm_up: !a.no_warm_up,
+        check_gpu: a.check_gpu,
     })
 }

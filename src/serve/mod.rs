@@ -18,6 +18,7 @@ mod queue;
 mod routes;
 mod state;
 mod upload;
+mod warm_up;
 
 pub use answer::ApiError;
 pub use jobs::{ClassifyJob, Job, JobContext};

@@ -3,6 +3,7 @@
 use super::jobs::{Job, JobContext};
 use super::metrics::Metrics;
 use super::queue::JobQueue;
+use super::warm_up::warm_up;
 use crate::backend::{Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::model::{Model, MODEL_VERSION};
@@ -31,6 +32,11 @@ pub struct ServeConfig {
     pub max_pixels: u64,
     /// `/v1/sort-scene`'s segmentation, occlusion and grasp parameters.
     pub sort: SortParams,
+    /// Compute one bundled frame before listening (pipelines built, memory mapped).
+    pub warm_up: bool,
+    /// With the warm-up on a GPU backend, compare the GPU's frame with the CPU's and refuse
+    /// to start when they disagree.
+    pub check_gpu: bool,
 }
 
 impl ServeConfig {
@@ -101,6 +107,10 @@ impl AppState {
             sort: config.sort.clone(),
             max_pixels: config.max_pixels,
         };
+        let mut health = health;
+        if config.warm_up {
+            health["warm_up"] = warm_up(&context, config.check_gpu)?;
+        }
         let queue = JobQueue::start(workers, config.queue, move |job| context.run(job))
             .map_err(|e| Error::io(std::path::Path::new("worker thread"), e))?;
         Ok(AppState {
@@ -126,8 +136,17 @@ impl AppState {
     /// One line on the model and the workers, for the log.
     pub fn describe(&self) -> String {
         let h = &self.health;
+        let checked = h["warm_up"]["gpu_check"]["passed"] == true;
+        let warm = match h["warm_up"]["ms"].as_f64() {
+            Some(ms) if checked => {
+                format!(", warmed up in {ms:.0} ms, the GPU agreeing with the CPU")
+            }
+            Some(ms) => format!(", warmed up in {ms:.0} ms"),
+            None => String::new(),
+        };
         format!(
-            "clothsort serve: model {} ({} on {}, labels {}), backend {}{}, {} worker(s), queue {}",
+            "clothsort serve: model {} ({} on {}, labels {}), backend {}{}, {} worker(s), \
+             queue {}{warm}",
             h["model"]["path"].as_str().unwrap_or("?"),
             h["model"]["classifier"].as_str().unwrap_or("?"),
             h["model"]["blocks"].as_str().unwrap_or("?"),

@@ -1,0 +1,43 @@
+//! The frame a server computes before it listens: the bundled polo through the model, so
+//! that the first request finds the GPU pipelines built and the memory mapped instead of
+//! paying for them (on lavapipe ~1.7 s), and, with `--check-gpu`, the same frame on the CPU
+//! reference to compare with, so that a GPU that disagrees stops the server before a robot
+//! relies on it.
+
+use super::jobs::JobContext;
+use crate::backend::Backend;
+use crate::bundled::{write_ctu_frame, CTU_FRAMES};
+use crate::cli::classify_named;
+use crate::error::{Error, Result};
+use crate::gpu_check::{compare_frames, disagreement};
+use crate::io::DepthReadOptions;
+use crate::pipeline::features_of_files;
+use serde_json::{json, Value};
+use std::time::Instant;
+
+/// Runs the warm-up frame; with `check_gpu` on a GPU backend, also the comparison, an error
+/// when it fails. What it did, for `/v1/health`'s `warm_up`.
+pub(super) fn warm_up(context: &JobContext, check_gpu: bool) -> Result<Value> {
+    let (name, _, _) = CTU_FRAMES[0];
+    let scratch = tempfile::tempdir().map_err(|e| Error::io(&std::env::temp_dir(), e))?;
+    let path = write_ctu_frame(scratch.path(), name)?;
+    // The bundled frame, whatever --max-pixels allows clients.
+    let read = DepthReadOptions::default();
+    let start = Instant::now();
+    let (recogniser, params) = (&context.recogniser, &context.params);
+    classify_named(recogniser, params, &path, None, &read, std::path::Path::new(name))?;
+    let mut done = json!({ "frame": name, "ms": start.elapsed().as_secs_f64() * 1e3 });
+    let backend = recogniser.backend();
+    if let (true, Some(adapter)) = (check_gpu, backend.adapter()) {
+        let gpu = features_of_files(backend, &path, None, &read, params, true)?;
+        let cpu = features_of_files(&Backend::cpu(), &path, None, &read, params, true)?;
+        let checks = compare_frames(&gpu, &cpu);
+        disagreement(adapter, checks.iter().map(|c| (name, c))).map_err(|e| {
+            Error::input(format!("--check-gpu: {e}; serve with --backend cpu instead"))
+        })?;
+        let worst: serde_json::Map<String, Value> =
+            checks.iter().map(|c| (c.name.to_string(), c.value.into())).collect();
+        done["gpu_check"] = json!({ "passed": true, "checks": checks.len(), "values": worst });
+    }
+    Ok(done)
+}
