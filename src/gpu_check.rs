@@ -157,6 +157,14 @@ pub fn disagreement<'a>(
 
 /// `max |a - b| / max(|b|, floor)` over the pairs; NaN on both sides agrees, NaN or an
 /// infinity on one side only is infinitely far; different lengths too.
+///
+/// ```
+/// use clothsort::gpu_check::{worst_scaled, FLOAT_RELATIVE};
+/// // 1e-5 relative on a large value, 1e-6 absolute on a small one: both within tolerance.
+/// let worst = worst_scaled(&[100.001, 0.000_001, f32::NAN], &[100.0, 0.0, f32::NAN]);
+/// assert!(worst < FLOAT_RELATIVE);
+/// assert_eq!(worst_scaled(&[f32::NAN], &[0.0]), f64::INFINITY);
+/// ```
 pub fn worst_scaled(a: &[f32], b: &[f32]) -> f64 {
     if a.len() != b.len() {
         return f64::INFINITY;
@@ -173,6 +181,12 @@ pub fn worst_scaled(a: &[f32], b: &[f32]) -> f64 {
 }
 
 /// `sum |a - b|`; infinite for different lengths.
+///
+/// ```
+/// use clothsort::gpu_check::l1_distance;
+/// assert!((l1_distance(&[0.5, 0.5], &[0.25, 0.75]) - 0.5).abs() < 1e-12);
+/// assert_eq!(l1_distance(&[1.0], &[]), f64::INFINITY);
+/// ```
 pub fn l1_distance(a: &[f32], b: &[f32]) -> f64 {
     if a.len() != b.len() {
         return f64::INFINITY;
