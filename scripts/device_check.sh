@@ -36,8 +36,8 @@ step() { # name seconds command...
 }
 
 step machine 20 bash -c 'nvidia-smi -L; nproc; "$0" --version' "$bin"
-step check_gpu 120 "$bin" check-gpu
-step check_gpu_json 120 "$bin" check-gpu --json
+step check_gpu 120 "$bin" check-gpu --model "$model"
+step check_gpu_json 120 "$bin" check-gpu --model "$model" --json
 
 polo=tests/data/cloD01158.png
 big="$(mktemp -d)/polo_1632x2464.png"

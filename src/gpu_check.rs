@@ -25,6 +25,8 @@ pub const DENSE_BLOCK_L1: f64 = 1e-3;
 pub const TSD_L1: f64 = 2e-2;
 /// BSP descriptors are sampled on the ridges, so their count may differ by as much.
 pub const BSP_COUNT_RELATIVE: f64 = 0.02;
+/// Class scores (votes, probabilities): 1e-4 absolute, or relative above 1.
+pub const SCORE_TOLERANCE: f64 = 1e-4;
 
 /// One comparison of a GPU result with the CPU's.
 #[derive(Clone, Debug, PartialEq)]
@@ -129,6 +131,20 @@ pub fn compare_frames(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<Check> {
         checks.push(Check::new("FINDDD descriptors", worst, FLOAT_RELATIVE));
     }
     checks
+}
+
+/// The checks of a model's answer on the GPU against its answer on the CPU for the same
+/// features: the category, and the score of every label.
+pub fn compare_answers(gpu: (&str, &[f64]), cpu: (&str, &[f64])) -> Vec<Check> {
+    let scores = if gpu.1.len() == cpu.1.len() {
+        gpu.1.iter().zip(cpu.1).map(|(g, c)| (g - c).abs() / c.abs().max(1.0)).fold(0.0, f64::max)
+    } else {
+        f64::INFINITY
+    };
+    vec![
+        Check::new("category differs", (gpu.0 != cpu.0) as u8 as f64, 0.0),
+        Check::new("class scores", scores, SCORE_TOLERANCE),
+    ]
 }
 
 /// `Ok` when every check passed; else the one-line error that counts the failures and names
@@ -270,6 +286,17 @@ mod tests {
         gpu.blocks.lbp[3] += 0.01;
         gpu.finddd.pop();
         assert_eq!(failing(&gpu, &cpu), ["LBP block L1", "FINDDD regions differing"]);
+    }
+
+    #[test]
+    fn answers_agree_on_the_category_and_every_score() {
+        let passed =
+            |checks: Vec<Check>| -> Vec<bool> { checks.iter().map(Check::passed).collect() };
+        let cpu = ("towel", &[0.25, 1.0, 3.0][..]);
+        assert_eq!(passed(compare_answers(("towel", &[0.25, 1.0, 3.0002]), cpu)), [true, true]);
+        assert_eq!(passed(compare_answers(("towel", &[0.2502, 1.0, 3.0]), cpu)), [true, false]);
+        assert_eq!(passed(compare_answers(("shirt", &[0.25, 1.0, 3.0]), cpu)), [false, true]);
+        assert_eq!(passed(compare_answers(("towel", &[0.25]), cpu)), [true, false]);
     }
 
     #[test]

@@ -45,8 +45,22 @@ fn gpu_and_cpu_agree_on_the_ctu_frames() {
 #[test]
 fn check_gpu_command_passes_on_this_adapter() {
     let Some(_) = common::gpu_or_skip() else { return };
+    // A tiny model, so that the classification side is compared too (LLC and SVM kernel).
+    let dir = tempfile::tempdir().unwrap();
+    let p = clothsort::synth::SynthParams {
+        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
+        items_per_class: 2,
+        configs_per_item: 1,
+        width: 240,
+        height: 180,
+        sensors: vec![clothsort::synth::Sensor::Xtion],
+        seed: 5,
+    };
+    let (_, frames) = common::synth_frames(dir.path(), &p);
+    let model = common::save_model(&frames, "B,L,S,T", 8, &dir.path().join("tiny.model"));
     let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
-        .args(["check-gpu", "--json"])
+        .args(["check-gpu", "--json", "--model"])
+        .arg(&model)
         .arg(frame("cloD02321"))
         .output()
         .expect("the binary runs");
@@ -58,7 +72,9 @@ fn check_gpu_command_passes_on_this_adapter() {
     let frames = v["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 1);
     let checks = frames[0]["checks"].as_array().unwrap();
-    assert_eq!(checks.len(), 14, "{v}");
+    // 14 on the features, then the category and the scores.
+    assert_eq!(checks.len(), 16, "{v}");
+    assert_eq!(checks[15]["name"], "class scores", "{v}");
     assert!(checks.iter().all(|c| c["passed"] == true && c["value"].as_f64().is_some()), "{v}");
 }
 

@@ -5,10 +5,13 @@
 use super::{check_masks, load_params, ReadArgs};
 use crate::backend::{Backend, BackendChoice};
 use crate::bundled::{write_ctu_frame, CTU_FRAMES};
+use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
-use crate::gpu_check::{compare_frames, disagreement, Check};
+use crate::gpu_check::{compare_answers, compare_frames, disagreement, Check};
+use crate::model::Model;
 use crate::pipeline::features_of_files;
 use crate::progress::progress_bar;
+use crate::recogniser::Recogniser;
 use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
@@ -26,6 +29,10 @@ pub struct CheckGpuArgs {
     /// TOML or JSON file overriding stage parameters (see `clothsort params`).
     #[arg(long)]
     pub params: Option<PathBuf>,
+    /// Also classify each frame's CPU features with this model on both backends (LLC or BoF
+    /// and SVM kernel values run on the GPU) and compare the answers.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -58,6 +65,16 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
     let read = a.read.read_options();
     let bar = progress_bar(frames.len(), "frames on both backends", true);
     let cpu = Backend::cpu();
+    let recognisers = match &a.model {
+        Some(path) => {
+            let model = Model::load(path)?;
+            Some((
+                Recogniser::new(model.clone(), gpu.clone())?,
+                Recogniser::new(model, cpu.clone())?,
+            ))
+        }
+        None => None,
+    };
     let mut reports = Vec::new();
     for (i, (name, depth, mask)) in frames.iter().enumerate() {
         let run = |backend: &Backend| -> Result<(crate::pipeline::FrameFeatures, f64)> {
@@ -71,12 +88,17 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
         }
         let (c, cpu_ms) = run(&cpu)?;
         let (g, gpu_ms) = run(&gpu)?;
-        reports.push(FrameReport {
-            name: name.clone(),
-            checks: compare_frames(&g, &c),
-            cpu_ms,
-            gpu_ms,
-        });
+        let mut checks = compare_frames(&g, &c);
+        if let Some((on_gpu, on_cpu)) = &recognisers {
+            // The same (CPU) features on both sides: the classification's own difference.
+            let frame = FrameRecord::from_features(&c, "", "");
+            let (gpu_answer, cpu_answer) = (on_gpu.classify(&frame)?, on_cpu.classify(&frame)?);
+            checks.extend(compare_answers(
+                (&gpu_answer.0, &gpu_answer.1),
+                (&cpu_answer.0, &cpu_answer.1),
+            ));
+        }
+        reports.push(FrameReport { name: name.clone(), checks, cpu_ms, gpu_ms });
         bar.inc(1);
     }
     bar.finish_and_clear();
