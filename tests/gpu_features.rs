@@ -47,16 +47,7 @@ fn check_gpu_command_passes_on_this_adapter() {
     let Some(_) = common::gpu_or_skip() else { return };
     // A tiny model, so that the classification side is compared too (LLC and SVM kernel).
     let dir = tempfile::tempdir().unwrap();
-    let p = clothsort::synth::SynthParams {
-        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
-        items_per_class: 2,
-        configs_per_item: 1,
-        width: 240,
-        height: 180,
-        sensors: vec![clothsort::synth::Sensor::Xtion],
-        seed: 5,
-    };
-    let (_, frames) = common::synth_frames(dir.path(), &p);
+    let (_, frames) = common::synth_frames(dir.path(), &common::tiny_synth_params());
     let model = common::save_model(&frames, "B,L,S,T", 8, &dir.path().join("tiny.model"));
     let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
         .args(["check-gpu", "--json", "--model"])
