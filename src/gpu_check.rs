@@ -37,8 +37,8 @@ pub struct Check {
     /// paired (a pixel finite on one side only).
     pub value: f64,
     pub limit: f64,
-    /// False where the value does not apply (BSP descriptors of two sets of different
-    /// sizes): the check then passes on the count alone.
+    /// False where the value does not apply (BSP or FINDDD descriptors of two sets of
+    /// different sizes): the check then passes on the count alone.
     pub compared: bool,
 }
 
@@ -102,35 +102,29 @@ pub fn compare_frames(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<Check> {
     let (gb, cb) = (&gpu.blocks, &cpu.blocks);
     let bsp_count =
         (gpu.bsp.len() as f64 - cpu.bsp.len() as f64).abs() / cpu.bsp.len().max(1) as f64;
-    let same_centres = gpu.bsp.len() == cpu.bsp.len();
     checks.extend([
         Check::new("SI block L1", l1_distance(&gb.si, &cb.si), DENSE_BLOCK_L1),
         Check::new("LBP block L1", l1_distance(&gb.lbp, &cb.lbp), 3.0 * DENSE_BLOCK_L1),
         Check::new("TSD block L1", l1_distance(&gb.tsd, &cb.tsd), TSD_L1),
         Check::new("BSP count (relative)", bsp_count, BSP_COUNT_RELATIVE),
-        Check {
-            compared: same_centres,
-            ..Check::new(
-                "BSP descriptors",
-                if same_centres {
-                    worst_scaled(gpu.bsp.as_flattened(), cpu.bsp.as_flattened())
-                } else {
-                    0.0
-                },
-                FLOAT_RELATIVE,
-            )
-        },
+        descriptors("BSP descriptors", &gpu.bsp, &cpu.bsp),
         Check::new(
             "FINDDD regions differing",
             (gpu.finddd.len() as f64 - cpu.finddd.len() as f64).abs(),
             0.0,
         ),
+        descriptors("FINDDD descriptors", &gpu.finddd, &cpu.finddd),
     ]);
-    if gpu.finddd.len() == cpu.finddd.len() {
-        let worst = worst_scaled(gpu.finddd.as_flattened(), cpu.finddd.as_flattened());
-        checks.push(Check::new("FINDDD descriptors", worst, FLOAT_RELATIVE));
-    }
     checks
+}
+
+/// Descriptor by descriptor, when both sides have as many (the same centres or regions);
+/// else not compared, the count check saying how far apart the sets are.
+fn descriptors<const N: usize>(name: &'static str, gpu: &[[f32; N]], cpu: &[[f32; N]]) -> Check {
+    if gpu.len() != cpu.len() {
+        return Check { compared: false, ..Check::new(name, 0.0, FLOAT_RELATIVE) };
+    }
+    Check::new(name, worst_scaled(gpu.as_flattened(), cpu.as_flattened()), FLOAT_RELATIVE)
 }
 
 /// The checks of a model's answer on the GPU against its answer on the CPU for the same

@@ -7,7 +7,7 @@
 use super::jobs::JobContext;
 use crate::backend::Backend;
 use crate::bundled::{write_ctu_frame, CTU_FRAMES};
-use crate::cli::classify_named;
+use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
 use crate::gpu_check::{compare_frames, disagreement};
 use crate::io::DepthReadOptions;
@@ -23,15 +23,17 @@ pub(super) fn warm_up(context: &JobContext, check_gpu: bool) -> Result<Value> {
     let path = write_ctu_frame(scratch.path(), name)?;
     // The bundled frame, whatever --max-pixels allows clients.
     let read = DepthReadOptions::default();
-    let start = Instant::now();
     let (recogniser, params) = (&context.recogniser, &context.params);
-    classify_named(recogniser, params, &path, None, &read, std::path::Path::new(name))?;
-    let mut done = json!({ "frame": name, "ms": start.elapsed().as_secs_f64() * 1e3 });
     let backend = recogniser.backend();
-    if let (true, Some(adapter)) = (check_gpu, backend.adapter()) {
-        let gpu = features_of_files(backend, &path, None, &read, params, true)?;
+    let adapter = backend.adapter().filter(|_| check_gpu);
+    // What a request does (features, then the model), with the maps kept to compare.
+    let start = Instant::now();
+    let features = features_of_files(backend, &path, None, &read, params, adapter.is_some())?;
+    recogniser.classify(&FrameRecord::from_features(&features, "", ""))?;
+    let mut done = json!({ "frame": name, "ms": start.elapsed().as_secs_f64() * 1e3 });
+    if let Some(adapter) = adapter {
         let cpu = features_of_files(&Backend::cpu(), &path, None, &read, params, true)?;
-        let checks = compare_frames(&gpu, &cpu);
+        let checks = compare_frames(&features, &cpu);
         disagreement(adapter, checks.iter().map(|c| (name, c))).map_err(|e| {
             Error::input(format!("--check-gpu: {e}; serve with --backend cpu instead"))
         })?;
