@@ -1,15 +1,21 @@
-//! Dataset manifests: one CSV row per frame, `depth,mask,item,category,sensor,depth_scale_mm`,
-//! paths relative to the manifest. Any label set works; reading checks everything a later
-//! command would trip over, and says where.
+//! Dataset manifests: one CSV row per frame, `depth,mask,item,category,sensor,depth_scale_mm`
+//! and optionally the frame's camera `fx,fy,cx,cy` (pixels), paths relative to the manifest.
+//! Any label set works; reading checks everything a later command would trip over, and says
+//! where.
 
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
+use kernels_ref::plane::Intrinsics;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
-/// The columns, in the order [`Manifest::write`] puts them.
+/// The columns every manifest has, in the order [`Manifest::write`] puts them.
 pub const MANIFEST_COLUMNS: [&str; 6] =
     ["depth", "mask", "item", "category", "sensor", "depth_scale_mm"];
+
+/// The optional camera columns (pixels): all four or none in the header; in a row, all four
+/// or all empty (that frame's camera is then not stated).
+pub const CAMERA_COLUMNS: [&str; 4] = ["fx", "fy", "cx", "cy"];
 
 /// One frame of a dataset.
 #[derive(Clone, Debug, PartialEq)]
@@ -22,6 +28,8 @@ pub struct ManifestFrame {
     pub category: String,
     pub sensor: String,
     pub depth_scale_mm: f32,
+    /// The frame's pinhole intrinsics, when the manifest states them.
+    pub camera: Option<Intrinsics>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -44,16 +52,32 @@ impl Manifest {
         let header: Vec<String> =
             reader.headers().map_err(|e| csv_error(path, e))?.iter().map(str::to_string).collect();
         let column = |name: &str| header.iter().position(|h| h == name);
-        if let Some(unknown) = header.iter().find(|h| !MANIFEST_COLUMNS.contains(&h.as_str())) {
+        let known = |h: &str| MANIFEST_COLUMNS.contains(&h) || CAMERA_COLUMNS.contains(&h);
+        if let Some(unknown) = header.iter().find(|h| !known(h.as_str())) {
             return Err(bad(
                 1,
-                format!("unknown column `{unknown}` (expected {})", MANIFEST_COLUMNS.join(",")),
+                format!(
+                    "unknown column `{unknown}` (expected {}, optionally {})",
+                    MANIFEST_COLUMNS.join(","),
+                    CAMERA_COLUMNS.join(",")
+                ),
             ));
         }
         let mut index = [0usize; 6];
         for (slot, name) in index.iter_mut().zip(MANIFEST_COLUMNS) {
             *slot = column(name).ok_or_else(|| bad(1, format!("missing column `{name}`")))?;
         }
+        let camera_index: Vec<Option<usize>> = CAMERA_COLUMNS.iter().map(|c| column(c)).collect();
+        let camera_index: Option<Vec<usize>> = match camera_index.iter().flatten().count() {
+            0 => None,
+            4 => Some(camera_index.into_iter().flatten().collect()),
+            _ => {
+                return Err(bad(
+                    1,
+                    format!("camera columns come together: {} (or none)", CAMERA_COLUMNS.join(",")),
+                ))
+            }
+        };
         let base = path.parent().unwrap_or(Path::new("."));
         let mut frames = Vec::new();
         let mut seen: HashMap<PathBuf, usize> = HashMap::new();
@@ -87,6 +111,14 @@ impl Manifest {
             if item.is_empty() || category.is_empty() {
                 return Err(bad(line, "`item` and `category` must not be empty".into()));
             }
+            let camera = match &camera_index {
+                None => None,
+                Some(cols) => {
+                    let texts: Vec<String> =
+                        cols.iter().map(|&c| record.get(c).unwrap_or("").to_string()).collect();
+                    camera_of(&texts).map_err(|what| bad(line, what))?
+                }
+            };
             frames.push(ManifestFrame {
                 depth,
                 mask,
@@ -94,6 +126,7 @@ impl Manifest {
                 category,
                 sensor: field(4),
                 depth_scale_mm,
+                camera,
             });
         }
         if frames.is_empty() {
@@ -133,23 +166,52 @@ impl Manifest {
         let rel = |p: &Path| p.strip_prefix(base).unwrap_or(p).to_string_lossy().into_owned();
         let mut w = csv::Writer::from_writer(Vec::new());
         let io = |e: csv::Error| csv_error(path, e);
-        w.write_record(MANIFEST_COLUMNS).map_err(io)?;
+        let with_camera = self.frames.iter().any(|f| f.camera.is_some());
+        let mut header: Vec<&str> = MANIFEST_COLUMNS.to_vec();
+        if with_camera {
+            header.extend(CAMERA_COLUMNS);
+        }
+        w.write_record(&header).map_err(io)?;
         for f in &self.frames {
             let mask = f.mask.as_deref().map(rel).unwrap_or_default();
             let scale = f.depth_scale_mm.to_string();
-            w.write_record([
+            let mut row = vec![
                 rel(&f.depth),
                 mask,
                 f.item.clone(),
                 f.category.clone(),
                 f.sensor.clone(),
                 scale,
-            ])
-            .map_err(io)?;
+            ];
+            if with_camera {
+                match &f.camera {
+                    Some(c) => row.extend([c.fx, c.fy, c.cx, c.cy].map(|v| v.to_string())),
+                    None => row.extend(std::iter::repeat_n(String::new(), 4)),
+                }
+            }
+            w.write_record(&row).map_err(io)?;
         }
         let bytes = w.into_inner().map_err(|e| Error::io(path, e.into_error()))?;
         write_atomic(path, |out| out.write_all(&bytes))
     }
+}
+
+/// One row's camera from its `fx,fy,cx,cy` fields: all empty = not stated; otherwise all
+/// four finite numbers with positive focal lengths.
+fn camera_of(texts: &[String]) -> std::result::Result<Option<Intrinsics>, String> {
+    if texts.iter().all(|t| t.is_empty()) {
+        return Ok(None);
+    }
+    let mut v = [0.0f64; 4];
+    for ((slot, text), name) in v.iter_mut().zip(texts).zip(CAMERA_COLUMNS) {
+        *slot = text.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
+            format!("camera `{name}` `{text}` is not a number (give all four or none)")
+        })?;
+    }
+    if v[0] <= 0.0 || v[1] <= 0.0 {
+        return Err(format!("camera fx {} fy {} must be positive", v[0], v[1]));
+    }
+    Ok(Some(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }))
 }
 
 fn csv_error(path: &Path, e: csv::Error) -> Error {
@@ -237,6 +299,52 @@ mod tests {
         let scale = error_of(&[GOOD[0], GOOD[1], GOOD[2], "d.png,,i4,jeans,xtion,-2"], None);
         assert!(scale.contains("line 5") && scale.contains("not a positive number"), "{scale}");
         assert!(error_of(&[], None).contains("lists no frame"));
+    }
+
+    #[test]
+    fn camera_columns_are_read_written_and_checked() {
+        let (dir, path) = dataset(&[]);
+        let text = "depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy\n\
+                    a.png,,i1,towel,s,0.1,1000,1001.5,319.5,239.5\n\
+                    b.png,,i2,towel,s,0.1,,,,\n\
+                    c.png,,i3,jeans,s,0.1,500,500,160,120\n\
+                    d.png,,i4,jeans,s,0.1,500,500,160,120\n";
+        std::fs::write(&path, text).unwrap();
+        let m = Manifest::read(&path).unwrap();
+        assert_eq!(
+            m.frames[0].camera,
+            Some(Intrinsics { fx: 1000.0, fy: 1001.5, cx: 319.5, cy: 239.5 })
+        );
+        assert_eq!(m.frames[1].camera, None);
+        let again = dir.path().join("again.csv");
+        m.write(&again).unwrap();
+        assert_eq!(Manifest::read(&again).unwrap(), m);
+        assert!(std::fs::read_to_string(&again).unwrap().starts_with(
+            "depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy\na.png,,i1,towel,s,0.1,1000,1001.5,319.5,239.5\nb.png,,i2,towel,s,0.1,,,,\n"
+        ));
+        // Without any camera the file keeps the six columns.
+        let plain = Manifest {
+            frames: m.frames.iter().map(|f| ManifestFrame { camera: None, ..f.clone() }).collect(),
+        };
+        plain.write(&again).unwrap();
+        assert!(std::fs::read_to_string(&again)
+            .unwrap()
+            .starts_with("depth,mask,item,category,sensor,depth_scale_mm\n"));
+
+        let some = error_of(&GOOD, Some("depth,mask,item,category,sensor,depth_scale_mm,fx,fy"));
+        assert!(some.contains("camera columns come together"), "{some}");
+        let h = "depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy";
+        let rows = |r: &str| {
+            let (_dir, path) = dataset(&[]);
+            std::fs::write(&path, format!("{h}\n{r}\nb.png,,i2,towel,s,1,,,,\nc.png,,i3,jeans,s,1,,,,\nd.png,,i4,jeans,s,1,,,,\n")).unwrap();
+            let e = Manifest::read(&path).unwrap_err().to_string();
+            assert!(!e.contains('\n'), "{e}");
+            e
+        };
+        let partial = rows("a.png,,i1,towel,s,1,500,,160,120");
+        assert!(partial.contains("line 2") && partial.contains("`fy`"), "{partial}");
+        let negative = rows("a.png,,i1,towel,s,1,-500,500,160,120");
+        assert!(negative.contains("line 2") && negative.contains("must be positive"), "{negative}");
     }
 
     #[test]

@@ -244,6 +244,7 @@ fn write_frame(out: &Path, f: &SynthFrame) -> Result<Vec<ManifestFrame>> {
             category: f.category.clone(),
             sensor: sensor.name().to_string(),
             depth_scale_mm: DEPTH_UNIT_MM as f32,
+            camera: None,
         });
     }
     Ok(rows)
