@@ -10,9 +10,10 @@
 struct Params {
     width: u32,
     height: u32,
-    // This level's first bin in the counts buffer (58 * level).
+    // This level's first bin in the counts buffer (58 * (level - first_level)).
     bin_offset: u32,
-    _padding: u32,
+    // LbpParams::tolerance_mm: a bit is set when `neighbour > centre + tolerance_mm`.
+    tolerance_mm: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -26,25 +27,28 @@ const NON_UNIFORM_BIN: u32 = 57u;
 
 var<workgroup> local_counts: array<atomic<u32>, LBP_BINS>;
 
-// The CPU's `neighbour > centre`, false when either is NaN.
-fn greater(neighbour: f32, centre: f32) -> bool {
-    return !is_nan(neighbour) && !is_nan(centre) && neighbour > centre;
+// The CPU's `neighbour > centre + tolerance_mm` with the threshold `centre + tolerance_mm`
+// computed once (one f32 addition, as on the CPU): false when the neighbour or the centre is
+// NaN. The explicit tests keep that true on drivers that assume no NaN.
+fn greater(neighbour: f32, centre_is_nan: bool, threshold: f32) -> bool {
+    return !is_nan(neighbour) && !centre_is_nan && neighbour > threshold;
 }
 
 // Code of an interior pixel: bits 0..7 for E, SE, S, SW, W, NW, N, NE (y down).
 fn lbp_code(x: u32, y: u32) -> u32 {
     let w = params.width;
     let i = y * w + x;
-    let c = image[i];
+    let nan = is_nan(image[i]);
+    let threshold = image[i] + params.tolerance_mm;
     var code = 0u;
-    code |= select(0u, 1u, greater(image[i + 1u], c));
-    code |= select(0u, 2u, greater(image[i + w + 1u], c));
-    code |= select(0u, 4u, greater(image[i + w], c));
-    code |= select(0u, 8u, greater(image[i + w - 1u], c));
-    code |= select(0u, 16u, greater(image[i - 1u], c));
-    code |= select(0u, 32u, greater(image[i - w - 1u], c));
-    code |= select(0u, 64u, greater(image[i - w], c));
-    code |= select(0u, 128u, greater(image[i - w + 1u], c));
+    code |= select(0u, 1u, greater(image[i + 1u], nan, threshold));
+    code |= select(0u, 2u, greater(image[i + w + 1u], nan, threshold));
+    code |= select(0u, 4u, greater(image[i + w], nan, threshold));
+    code |= select(0u, 8u, greater(image[i + w - 1u], nan, threshold));
+    code |= select(0u, 16u, greater(image[i - 1u], nan, threshold));
+    code |= select(0u, 32u, greater(image[i - w - 1u], nan, threshold));
+    code |= select(0u, 64u, greater(image[i - w], nan, threshold));
+    code |= select(0u, 128u, greater(image[i - w + 1u], nan, threshold));
     return code;
 }
 

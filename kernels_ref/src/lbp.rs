@@ -1,10 +1,19 @@
 //! VLFeat-style 58-pattern local binary patterns on the height map (paper III-C-2).
 //!
 //! Each interior pixel gets an 8-bit code from its 3x3 neighbourhood (bit order E, SE, S, SW, W,
-//! NW, N, NE with y down; a bit is set when the neighbour is strictly greater than the centre).
+//! NW, N, NE with y down; a bit is set when the neighbour exceeds the centre by more than a
+//! tolerance `t` in mm, `neighbour > centre + t`; `t = 0` is VLFeat's strict `>`).
 //! Codes map to 58 bins: the 56 uniform patterns with 1..=7 ones, one bin for all-zeros and
 //! all-ones, one bin for the 198 non-uniform patterns. The descriptor is one histogram per level
-//! of a 3-level Gaussian pyramid, each normalised on its own: 58 x 3 = 174 values.
+//! of a Gaussian pyramid (by default levels 0, 1, 2), each normalised on its own: 58 x 3 = 174
+//! values.
+//!
+//! Why a tolerance rather than quantising the image first: with strict `>` a sensor's noise
+//! decides every near-tie, so a flat patch gives random codes. `neighbour > centre + t` clears
+//! the bits of differences up to `t` wherever they fall, while quantising to steps of `t` would
+//! make the same difference set or clear a bit depending on where the two values sit relative
+//! to the step boundaries. The tolerance is one f32 addition and one comparison, so the GPU twin
+//! reproduces the codes exactly.
 
 use crate::grid::{Grid, Mask};
 use crate::pyramid::{gaussian_pyramid, mask_pyramid};
@@ -32,29 +41,37 @@ const FLAT_BIN: u8 = 56;
 /// Bin of the 198 codes that are not one circular run of ones.
 const NON_UNIFORM_BIN: u8 = 57;
 
-/// The LBP code at `(x, y)`, or `None` on the 1-pixel border (and outside the image).
+/// The LBP code at `(x, y)` with comparison tolerance `tolerance_mm`, or `None` on the 1-pixel
+/// border (and outside the image).
 ///
-/// Bit `b` is set when the neighbour at `LBP_OFFSETS[b]` is strictly greater than the centre.
-/// Any comparison with NaN is false, so a NaN centre gives code 0 and a NaN neighbour a clear bit.
+/// Bit `b` is set when the neighbour `n` at `LBP_OFFSETS[b]` satisfies `n > c + t`, where
+/// `c + t` is one f32 addition (rounded to nearest) of the centre and the tolerance, compared
+/// as f32; `t = 0.0` is exactly the strict `n > c`. Any comparison with NaN is false, so a NaN
+/// centre gives code 0 and a NaN neighbour a clear bit. `tolerance_mm` should be finite and
+/// >= 0 (`LbpParams::validate`).
 ///
 /// ```
 /// use kernels_ref::grid::Grid;
 /// use kernels_ref::lbp::lbp_code;
 /// let mut g = Grid::new(3, 3, 0.0f32);
-/// g[(2, 1)] = 1.0; // east neighbour of the centre
-/// assert_eq!(lbp_code(&g, 1, 1), Some(1));
-/// assert_eq!(lbp_code(&g, 0, 1), None);
+/// g[(2, 1)] = 0.5; // east neighbour of the centre, 0.5 mm higher
+/// assert_eq!(lbp_code(&g, 1, 1, 0.0), Some(1));
+/// assert_eq!(lbp_code(&g, 1, 1, 0.25), Some(1)); // 0.5 > 0 + 0.25
+/// assert_eq!(lbp_code(&g, 1, 1, 0.5), Some(0)); // 0.5 > 0 + 0.5 is false
+/// assert_eq!(lbp_code(&g, 0, 1, 0.0), None);
 /// ```
-pub fn lbp_code(img: &Grid<f32>, x: usize, y: usize) -> Option<u8> {
+pub fn lbp_code(img: &Grid<f32>, x: usize, y: usize, tolerance_mm: f32) -> Option<u8> {
     if x == 0 || y == 0 || x + 1 >= img.width() || y + 1 >= img.height() {
         return None;
     }
-    let centre = img[(x, y)];
+    // `c + 0.0` equals `c` under `>` for every f32 (including -0.0, infinities and NaN), so the
+    // default tolerance changes no code.
+    let threshold = img[(x, y)] + tolerance_mm;
     let mut code = 0u8;
     for (bit, &(dx, dy)) in LBP_OFFSETS.iter().enumerate() {
         let nx = (x as isize + dx) as usize;
         let ny = (y as isize + dy) as usize;
-        if img[(nx, ny)] > centre {
+        if img[(nx, ny)] > threshold {
             code |= 1 << bit;
         }
     }
@@ -117,17 +134,18 @@ pub fn lbp_bin_table() -> [u8; 256] {
     BIN_TABLE
 }
 
-/// 58-bin LBP counts over the pixels where `mask` is true, skipping the 1-pixel image border.
+/// 58-bin counts of `lbp_code(img, x, y, tolerance_mm)` over the pixels where `mask` is true,
+/// skipping the 1-pixel image border.
 ///
 /// `mask` should have the shape of `img`; mask pixels outside it count as false.
 ///
 /// ```
 /// use kernels_ref::grid::Grid;
 /// use kernels_ref::lbp::lbp_histogram;
-/// let h = lbp_histogram(&Grid::new(4, 4, 1.0f32), &Grid::new(4, 4, true));
+/// let h = lbp_histogram(&Grid::new(4, 4, 1.0f32), &Grid::new(4, 4, true), 0.0);
 /// assert_eq!(h[56], 4); // the 2x2 interior is flat
 /// ```
-pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask) -> [u32; LBP_BINS] {
+pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask, tolerance_mm: f32) -> [u32; LBP_BINS] {
     debug_assert!(img.same_shape(mask), "LBP mask must match the image shape");
     // Rows in parallel; integer counts add up the same in any order.
     (0..img.height())
@@ -139,7 +157,7 @@ pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask) -> [u32; LBP_BINS] {
                     if mask.get(x, y) != Some(&true) {
                         continue;
                     }
-                    if let Some(code) = lbp_code(img, x, y) {
+                    if let Some(code) = lbp_code(img, x, y, tolerance_mm) {
                         hist[lbp_bin(code) as usize] += 1;
                     }
                 }
@@ -178,29 +196,73 @@ pub enum HistogramNorm {
 /// ```
 /// use kernels_ref::lbp::{HistogramNorm, LbpParams};
 /// let p = LbpParams::default();
-/// assert_eq!((p.levels, p.norm), (3, HistogramNorm::L1));
+/// assert_eq!((p.levels, p.norm, p.tolerance_mm, p.first_level), (3, HistogramNorm::L1, 0.0, 0));
+/// assert!(LbpParams { tolerance_mm: -0.1, ..p.clone() }.validate().is_err());
+/// assert!(LbpParams { first_level: 6, ..p }.validate().is_err()); // 6 + 3 levels > 8
 /// ```
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LbpParams {
-    /// Pyramid levels, each contributing 58 values (paper: 3).
+    /// Pyramid levels histogrammed, each contributing 58 values (paper: 3).
     pub levels: usize,
     /// Per-level normalisation.
     pub norm: HistogramNorm,
+    /// Comparison tolerance in mm: a bit is set when `neighbour > centre + tolerance_mm`
+    /// (0 = the paper's strict `>`). The same tolerance applies at every pyramid level; the
+    /// levels are blurred height maps, still in mm. Finite, 0..=`MAX_TOLERANCE_MM`.
+    pub tolerance_mm: f32,
+    /// The first pyramid level histogrammed: the descriptor reads levels `first_level ..
+    /// first_level + levels` (level 0 is the height map itself, each further level one
+    /// Burt-Adelson `reduce`), so 1 starts on a once-smoothed, half-size image. The garment
+    /// mask follows the same levels. `first_level + levels <= 8`.
+    pub first_level: usize,
 }
+
+/// The largest accepted `LbpParams::tolerance_mm`: a height step of 10 cm between neighbouring
+/// pixels is no longer texture.
+pub const MAX_TOLERANCE_MM: f32 = 100.0;
+
+/// Pyramid levels that `LbpParams::first_level + levels` may reach.
+pub const MAX_PYRAMID_LEVELS: usize = 8;
 
 impl Default for LbpParams {
     fn default() -> Self {
-        LbpParams { levels: 3, norm: HistogramNorm::L1 }
+        LbpParams { levels: 3, norm: HistogramNorm::L1, tolerance_mm: 0.0, first_level: 0 }
     }
 }
 
 impl LbpParams {
     pub fn validate(&self) -> Result<(), String> {
-        if !(1..=8).contains(&self.levels) {
-            return Err(format!("lbp.levels must be 1..=8, got {}", self.levels));
+        if !(1..=MAX_PYRAMID_LEVELS).contains(&self.levels) {
+            return Err(format!(
+                "lbp.levels must be 1..={MAX_PYRAMID_LEVELS}, got {}",
+                self.levels
+            ));
+        }
+        if !(self.tolerance_mm.is_finite() && (0.0..=MAX_TOLERANCE_MM).contains(&self.tolerance_mm))
+        {
+            return Err(format!(
+                "lbp.tolerance_mm must be a finite number of mm in 0..={MAX_TOLERANCE_MM}, got {}",
+                self.tolerance_mm
+            ));
+        }
+        if self.first_level.saturating_add(self.levels) > MAX_PYRAMID_LEVELS {
+            return Err(format!(
+                "lbp.first_level + lbp.levels must be at most {MAX_PYRAMID_LEVELS}, got {} + {}",
+                self.first_level, self.levels
+            ));
         }
         Ok(())
+    }
+
+    /// Pyramid levels to build: `first_level + levels` (saturating; `validate` bounds it).
+    ///
+    /// ```
+    /// use kernels_ref::lbp::LbpParams;
+    /// assert_eq!(LbpParams { first_level: 1, ..LbpParams::default() }.pyramid_levels(), 4);
+    /// ```
+    pub fn pyramid_levels(&self) -> usize {
+        self.first_level.saturating_add(self.levels)
     }
 }
 
@@ -220,9 +282,10 @@ fn normalise(hist: &[u32; LBP_BINS], norm: HistogramNorm) -> [f32; LBP_BINS] {
     out
 }
 
-/// The multi-scale LBP descriptor: per pyramid level (`reduce` on the height map,
-/// `reduce_mask` on the garment mask) the 58-bin histogram inside the garment, normalised per
-/// level, concatenated level 0 first: `58 * levels` values (174 for the default 3 levels).
+/// The multi-scale LBP descriptor: per pyramid level `first_level .. first_level + levels`
+/// (`reduce` on the height map, `reduce_mask` on the garment mask) the 58-bin histogram of
+/// codes with tolerance `tolerance_mm` inside the garment, normalised per level, concatenated
+/// lowest level first: `58 * levels` values (174 for the default 3 levels).
 ///
 /// ```
 /// use kernels_ref::grid::Grid;
@@ -232,215 +295,15 @@ fn normalise(hist: &[u32; LBP_BINS], norm: HistogramNorm) -> [f32; LBP_BINS] {
 /// assert_eq!(f[56], 1.0); // flat image: everything in the flat bin
 /// ```
 pub fn lbp_features(height: &Grid<f32>, garment: &Mask, p: &LbpParams) -> Vec<f32> {
-    let images = gaussian_pyramid(height, p.levels);
-    let masks = mask_pyramid(garment, p.levels);
+    let levels = p.pyramid_levels();
+    let images = gaussian_pyramid(height, levels);
+    let masks = mask_pyramid(garment, levels);
     let mut out = Vec::with_capacity(LBP_BINS * p.levels);
-    for (img, mask) in images.iter().zip(&masks) {
-        out.extend_from_slice(&normalise(&lbp_histogram(img, mask), p.norm));
+    for (img, mask) in images.iter().zip(&masks).skip(p.first_level) {
+        out.extend_from_slice(&normalise(&lbp_histogram(img, mask, p.tolerance_mm), p.norm));
     }
     out
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A 3x3 grid from rows written top to bottom, as the comments draw them.
-    fn grid3(rows: [[f32; 3]; 3]) -> Grid<f32> {
-        Grid::from_fn(3, 3, |x, y| rows[y][x])
-    }
-
-    fn code_and_bin(rows: [[f32; 3]; 3]) -> (u8, u8) {
-        let code = lbp_code(&grid3(rows), 1, 1).expect("centre of a 3x3 grid is interior");
-        (code, lbp_bin(code))
-    }
-
-    #[test]
-    fn only_east_greater() {
-        // 0 0 0
-        // 0 5 9   E > centre: bit 0 -> code 1; run at bit 0 of length 1 -> bin 0*7 + 0 = 0
-        // 0 0 0
-        assert_eq!(code_and_bin([[0., 0., 0.], [0., 5., 9.], [0., 0., 0.]]), (1, 0));
-    }
-
-    #[test]
-    fn east_southeast_south() {
-        // 0 0 0
-        // 0 5 6   E (bit 0), SE (bit 1), S (bit 2) -> code 0b111 = 7
-        // 0 6 6   run at bit 0 of length 3 -> bin 0*7 + 2 = 2
-        assert_eq!(code_and_bin([[0., 0., 0.], [0., 5., 6.], [0., 6., 6.]]), (7, 2));
-    }
-
-    #[test]
-    fn run_wrapping_from_northeast_to_east() {
-        // 0 0 8   NE (bit 7) and E (bit 0) -> code 0x81
-        // 0 5 8   run starts at bit 7 (bit 6 clear), length 2 -> bin 7*7 + 1 = 50
-        // 0 0 0
-        assert_eq!(code_and_bin([[0., 0., 8.], [0., 5., 8.], [0., 0., 0.]]), (0x81, 50));
-    }
-
-    #[test]
-    fn run_in_the_middle() {
-        // 9 9 0   W (bit 4), NW (bit 5), N (bit 6) -> code 0b0111_0000 = 0x70
-        // 9 5 0   run at bit 4 of length 3 -> bin 4*7 + 2 = 30
-        // 0 0 0
-        assert_eq!(code_and_bin([[9., 9., 0.], [9., 5., 0.], [0., 0., 0.]]), (0x70, 30));
-    }
-
-    #[test]
-    fn seven_ones() {
-        // 6 6 6   every neighbour but S (bit 2) -> code 0xFB
-        // 6 5 6   run starts at bit 3 (bit 2 clear), length 7 -> bin 3*7 + 6 = 27
-        // 6 5 6   (S equals the centre: not strictly greater)
-        assert_eq!(code_and_bin([[6., 6., 6.], [6., 5., 6.], [6., 5., 6.]]), (0xFB, 27));
-    }
-
-    #[test]
-    fn flat_patterns() {
-        // All equal: no neighbour strictly greater -> 0x00 -> bin 56.
-        assert_eq!(code_and_bin([[3.; 3]; 3]), (0x00, 56));
-        // 9 9 9
-        // 9 1 9   all neighbours greater -> 0xFF -> bin 56
-        // 9 9 9
-        assert_eq!(code_and_bin([[9., 9., 9.], [9., 1., 9.], [9., 9., 9.]]), (0xFF, 56));
-    }
-
-    #[test]
-    fn non_uniform_pattern() {
-        // 0 0 0
-        // 0 5 7   E (bit 0) and S (bit 2), SE (bit 1) lower -> code 0b101 = 5
-        // 0 7 0   two runs -> bin 57
-        assert_eq!(code_and_bin([[0., 0., 0.], [0., 5., 7.], [0., 7., 0.]]), (5, 57));
-    }
-
-    #[test]
-    fn nan_compares_false() {
-        // NaN centre: every `neighbour > NaN` is false -> code 0.
-        assert_eq!(code_and_bin([[9., 9., 9.], [9., f32::NAN, 9.], [9., 9., 9.]]), (0, 56));
-        // NaN east neighbour: bit 0 clear, the rest greater -> 0xFE, run at 1 of length 7 -> 13.
-        assert_eq!(code_and_bin([[9., 9., 9.], [9., 1., f32::NAN], [9., 9., 9.]]), (0xFE, 13));
-    }
-
-    #[test]
-    fn border_has_no_code() {
-        let g = Grid::new(4, 3, 0.0f32);
-        for (x, y) in [(0, 0), (0, 1), (3, 1), (1, 0), (2, 2), (4, 1), (1, 3)] {
-            assert_eq!(lbp_code(&g, x, y), None, "({x},{y})");
-        }
-        assert_eq!(lbp_code(&g, 1, 1), Some(0));
-        assert_eq!(lbp_code(&g, 2, 1), Some(0));
-        // Too small for any interior.
-        assert_eq!(lbp_code(&Grid::new(2, 2, 0.0f32), 1, 1), None);
-    }
-
-    #[test]
-    fn bin_counts() {
-        let t = lbp_bin_table();
-        let mut per_bin = [0usize; LBP_BINS];
-        for &b in &t {
-            per_bin[b as usize] += 1;
-        }
-        assert!(per_bin[..56].iter().all(|&n| n == 1), "each uniform bin exactly once");
-        assert_eq!(per_bin[56], 2);
-        assert_eq!(per_bin[57], 198);
-        assert_eq!(per_bin.iter().sum::<usize>(), 256);
-        for c in 0..=255u8 {
-            assert_eq!(t[c as usize], lbp_bin(c));
-        }
-    }
-
-    #[test]
-    fn uniform_bins_round_trip() {
-        // Building the pattern from (i, j) must give back bin i*7 + j-1.
-        for i in 0..8u32 {
-            for j in 1..=7u32 {
-                let run = ((1u32 << j) - 1) as u8;
-                let code = run.rotate_left(i);
-                assert_eq!(lbp_bin(code) as u32, i * 7 + (j - 1), "i={i} j={j} code={code:#04x}");
-            }
-        }
-    }
-
-    #[test]
-    fn histogram_counts_masked_interior_pixels() {
-        // 5x4 image, interior is x in 1..=3, y in 1..=2 (6 pixels).
-        // 0 0 0 0 0
-        // 0 5 9 0 0    (1,1): E=9 > 5 -> code 1 -> bin 0
-        // 0 0 0 0 0    (2,1): centre 9, nothing greater -> bin 56
-        // 0 0 0 0 0    (3,1): W=9 > 0 only -> code 0x10 -> bin 4*7 = 28
-        //              (1,2): NE=9 > 0 and N=5 > 0 -> bits 7, 6 -> 0xC0, run at 6, len 2 -> 43
-        //              (2,2): N=9 and NW=5 > 0 -> bits 6, 5 -> 0x60, run at 5, len 2 -> 36
-        //              (3,2): NW=9 > 0 -> bit 5 -> 0x20 -> bin 35
-        let mut img = Grid::new(5, 4, 0.0f32);
-        img[(1, 1)] = 5.0;
-        img[(2, 1)] = 9.0;
-        let all = Grid::new(5, 4, true);
-        let h = lbp_histogram(&img, &all);
-        let mut want = [0u32; LBP_BINS];
-        for b in [0, 56, 28, 43, 36, 35] {
-            want[b] += 1;
-        }
-        assert_eq!(h, want);
-
-        // Mask out (2,1) and (3,2); the border pixels in the mask never count.
-        let mut mask = all.clone();
-        mask[(2, 1)] = false;
-        mask[(3, 2)] = false;
-        let h = lbp_histogram(&img, &mask);
-        want[56] -= 1;
-        want[35] -= 1;
-        assert_eq!(h, want);
-        assert_eq!(h.iter().sum::<u32>(), 4);
-
-        assert_eq!(lbp_histogram(&img, &Grid::new(5, 4, false)), [0; LBP_BINS]);
-    }
-
-    #[test]
-    fn features_length_and_normalisation() {
-        let img = Grid::from_fn(24, 20, |x, y| ((x * 7 + y * 13) % 11) as f32);
-        let mask = Grid::from_fn(24, 20, |x, y| x > 2 && y > 3);
-        for levels in [1, 2, 3] {
-            for norm in [HistogramNorm::L1, HistogramNorm::L2] {
-                let f = lbp_features(&img, &mask, &LbpParams { levels, norm });
-                assert_eq!(f.len(), LBP_BINS * levels);
-                for level in f.chunks(LBP_BINS) {
-                    let n = match norm {
-                        HistogramNorm::L1 => level.iter().sum::<f32>(),
-                        HistogramNorm::L2 => level.iter().map(|v| v * v).sum::<f32>().sqrt(),
-                    };
-                    assert!((n - 1.0).abs() < 1e-5, "levels {levels} {norm:?}: {n}");
-                    assert!(level.iter().all(|&v| v >= 0.0));
-                }
-            }
-        }
-        assert_eq!(
-            lbp_features(&img, &mask, &LbpParams { levels: 0, norm: HistogramNorm::L1 }).len(),
-            0
-        );
-    }
-
-    #[test]
-    fn features_level_zero_is_the_normalised_histogram() {
-        let img = Grid::from_fn(12, 10, |x, y| ((x * 3 + y * y) % 5) as f32);
-        let mask = Grid::from_fn(12, 10, |x, _| x < 8);
-        let f = lbp_features(&img, &mask, &LbpParams::default());
-        let h = lbp_histogram(&img, &mask);
-        let total: u32 = h.iter().sum();
-        for b in 0..LBP_BINS {
-            assert_eq!(f[b], (h[b] as f64 / total as f64) as f32);
-        }
-    }
-
-    #[test]
-    fn empty_level_stays_zero() {
-        // Only pixel (1,1) is in the mask: level 0 has one count, level 1 maps (1,1) nowhere
-        // (it keeps mask(2x, 2y) = mask(0|2.., ..)), so levels 1 and 2 are all zero.
-        let img = Grid::from_fn(8, 8, |x, y| (x + y) as f32);
-        let mut mask = Grid::new(8, 8, false);
-        mask[(1, 1)] = true;
-        let f = lbp_features(&img, &mask, &LbpParams { levels: 3, norm: HistogramNorm::L2 });
-        assert_eq!(f[..LBP_BINS].iter().sum::<f32>(), 1.0);
-        assert!(f[LBP_BINS..].iter().all(|&v| v == 0.0));
-        assert!(f.iter().all(|v| v.is_finite()));
-    }
-}
+mod tests;

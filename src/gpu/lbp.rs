@@ -21,12 +21,12 @@ struct LbpShaderParams {
     width: u32,
     height: u32,
     bin_offset: u32,
-    padding: u32,
+    tolerance_mm: f32,
 }
 
 #[cfg(test)]
 super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", LbpShaderParams {
-    width, height, bin_offset,
+    width, height, bin_offset, tolerance_mm,
 });
 
 const SHADER: Shader = wgsl_shader!("lbp");
@@ -34,8 +34,10 @@ const SHADER: Shader = wgsl_shader!("lbp");
 const TILE: usize = 16;
 
 impl GpuEngine {
-    /// The LBP descriptor of `height` inside `garment`: per pyramid level the 58-bin
-    /// histogram, normalised per level, level 0 first (`58 * p.levels` values), equal to
+    /// The LBP descriptor of `height` inside `garment`: per pyramid level `p.first_level ..
+    /// p.first_level + p.levels` the 58-bin histogram of codes with tolerance
+    /// `p.tolerance_mm`, normalised per level, lowest level first (`58 * p.levels` values),
+    /// equal to
     /// `kernels_ref::lbp::lbp_features`. Fails on a mask of another shape or invalid `p`.
     pub fn lbp_features(
         &self,
@@ -63,9 +65,10 @@ impl GpuEngine {
         Ok(lbp_features_from_counts(&back.u32(k), p))
     }
 
-    /// Records the LBP counts of every pyramid level of the `width x height_px` f32 map
-    /// `height` (NaN = no value) inside `garment` (one u32 per pixel, non-zero = garment):
-    /// `58 * p.levels` u32, level 0 first. Normalise them with [`lbp_features_from_counts`].
+    /// Records the LBP counts of pyramid levels `p.first_level .. p.first_level + p.levels` of
+    /// the `width x height_px` f32 map `height` (NaN = no value) inside `garment` (one u32 per
+    /// pixel, non-zero = garment): `58 * p.levels` u32, lowest level first. Normalise them
+    /// with [`lbp_features_from_counts`].
     pub(crate) fn record_lbp_counts(
         &self,
         rec: &mut Recording<'_>,
@@ -100,7 +103,8 @@ impl GpuEngine {
         }
         let mut level: Option<(DeviceBuffer, DeviceBuffer)> = None;
         let (mut w, mut h) = (width, height_px);
-        for index in 0..p.levels {
+        // Levels below `first_level` are reduced through but not counted.
+        for index in 0..p.pyramid_levels() {
             if index > 0 {
                 let (nw, nh) = reduced_size(w, h);
                 let (image, mask) = match &level {
@@ -113,7 +117,7 @@ impl GpuEngine {
                 (w, h) = (nw, nh);
             }
             // Only interior pixels have a code.
-            if w < 3 || h < 3 {
+            if index < p.first_level || w < 3 || h < 3 {
                 continue;
             }
             let (image, mask) = match &level {
@@ -123,8 +127,8 @@ impl GpuEngine {
             let params = LbpShaderParams {
                 width: w as u32,
                 height: h as u32,
-                bin_offset: (LBP_BINS * index) as u32,
-                padding: 0,
+                bin_offset: (LBP_BINS * (index - p.first_level)) as u32,
+                tolerance_mm: p.tolerance_mm,
             };
             let groups = [w.div_ceil(TILE) as u32, h.div_ceil(TILE) as u32, 1];
             rec.dispatch(&pipeline, Some(&params), &[image, mask, &counts], groups)?;

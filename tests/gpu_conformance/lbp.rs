@@ -1,7 +1,9 @@
 //! lbp.wgsl (with the device pyramid of pyramid.wgsl) against `lbp_features`.
 //!
 //! The bound is 1e-3 L1 per descriptor; with a bit-identical pyramid the counts, and so
-//! the features, are expected to be identical, and the tests print whether they are.
+//! the features, are expected to be identical, and the tests print whether they are. With a
+//! comparison tolerance (`tolerance_mm`) or a `first_level` the features must be identical: the
+//! threshold is one f32 addition on both sides.
 
 use crate::support::{
     analytic_height_maps, ctu_depth_maps, engine_or_skip, l1, resize_nearest, HISTOGRAM_L1,
@@ -29,18 +31,32 @@ fn check_features(
     let d = l1(&gpu, &cpu);
     let identical = gpu == cpu;
     println!(
-        "{name} {}x{} levels {} {:?}: L1 {d:e}, identical {identical}",
+        "{name} {}x{} levels {} from {} {:?} tolerance {} mm: L1 {d:e}, identical {identical}",
         height.width(),
         height.height(),
         p.levels,
-        p.norm
+        p.first_level,
+        p.norm,
+        p.tolerance_mm
     );
     assert!(d <= HISTOGRAM_L1, "{name}: descriptors differ by {d}");
     identical
 }
 
 fn params(levels: usize, norm: HistogramNorm) -> LbpParams {
-    LbpParams { levels, norm }
+    LbpParams { levels, norm, ..LbpParams::default() }
+}
+
+/// The tolerances and first levels checked beside the defaults: (tolerance_mm, first_level).
+const TOLERANT: [(f32, usize); 4] = [(0.05, 0), (0.3, 0), (0.05, 1), (0.3, 1)];
+
+fn tolerant(
+    levels: usize,
+    norm: HistogramNorm,
+    tolerance_mm: f32,
+    first_level: usize,
+) -> LbpParams {
+    LbpParams { levels, norm, tolerance_mm, first_level }
 }
 
 #[test]
@@ -66,6 +82,41 @@ fn every_code_goes_to_the_cpus_bin() {
     g[(1, 1)] = f32::NAN;
     let f = engine.lbp_features(&g, &Mask::new(3, 3, true), &one_level).unwrap();
     assert_eq!(f[56], 1.0);
+}
+
+#[test]
+fn tolerance_codes_are_the_cpus_at_below_and_above_the_tolerance() {
+    let Some(engine) = engine_or_skip() else { return };
+    // kernels_ref's hand-computed grid (centre 1.0; E +0.125, SE +0.25, S +0.5, SW +1.0,
+    // W +0.5, NW 0, N +0.25, NE -0.125; every sum exact in f32): bins 57, 57, 16, 21, 56.
+    let rows = [[1.0f32, 1.25, 0.875], [1.5, 1.0, 1.125], [2.0, 1.5, 1.25]];
+    let g = Grid::from_fn(3, 3, |x, y| rows[y][x]);
+    for (t, bin) in [(0.0, 57), (0.125, 57), (0.25, 16), (0.5, 21), (1.0, 56)] {
+        let f =
+            engine.lbp_features(&g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, t, 0));
+        let mut want = vec![0.0f32; LBP_BINS];
+        want[bin] = 1.0;
+        assert_eq!(f.unwrap(), want, "t = {t}");
+    }
+    // The rounding of `centre + t`: 1.0f32 + 0.1f32 == 1.1f32, so an east neighbour of 1.1 is
+    // not above (flat bin), and the next f32 after it is (bin 0).
+    for (east, bin) in [(1.1f32, 56), (f32::from_bits(1.1f32.to_bits() + 1), 0)] {
+        let mut g = Grid::new(3, 3, 0.0f32);
+        g[(1, 1)] = 1.0;
+        g[(2, 1)] = east;
+        let f = engine.lbp_features(
+            &g,
+            &Mask::new(3, 3, true),
+            &tolerant(1, HistogramNorm::L1, 0.1, 0),
+        );
+        assert_eq!(f.unwrap()[bin], 1.0, "east {east}");
+    }
+    // A NaN centre with a tolerance: still code 0.
+    let mut g = Grid::new(3, 3, 9.0f32);
+    g[(1, 1)] = f32::NAN;
+    let f =
+        engine.lbp_features(&g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, 0.25, 0));
+    assert_eq!(f.unwrap()[56], 1.0);
 }
 
 #[test]
@@ -123,6 +174,37 @@ fn lbp_matches_cpu_on_random_maps() {
     assert!(all_identical, "with a bit-identical pyramid the descriptors should be identical");
 }
 
+/// Heights on a 0.05 mm grid (`k as f32 * 0.05`), so that many differences sit at, or one
+/// rounding away from, the tolerances 0.05 and 0.3; with NaN holes.
+fn quantised_height(w: usize, h: usize, seed: u64) -> Grid<f32> {
+    let mut rng = SplitMix64::new(seed);
+    Grid::from_fn(w, h, |_, _| match rng.next_f64() {
+        k if k < 0.02 => f32::NAN,
+        k => (k * 40.0).floor() as f32 * 0.05,
+    })
+}
+
+#[test]
+fn lbp_with_a_tolerance_and_a_first_level_is_identical_to_the_cpu() {
+    let Some(engine) = engine_or_skip() else { return };
+    let mut rng = SplitMix64::new(78);
+    for (k, &(w, h)) in [(3, 3), (5, 6), (17, 9), (64, 33), (641, 479)].iter().enumerate() {
+        let garment: Mask = Grid::from_fn(w, h, |_, _| rng.next_f64() < 0.8);
+        let maps = [
+            ("random", random_height(w, h, -5.0, 5.0, 100 + k as u64)),
+            ("quantised", quantised_height(w, h, 200 + k as u64)),
+        ];
+        for (name, height) in &maps {
+            for (t, first) in TOLERANT {
+                for (levels, norm) in [(3, HistogramNorm::L1), (2, HistogramNorm::L2)] {
+                    let p = tolerant(levels, norm, t, first);
+                    assert!(check_features(&engine, name, height, &garment, &p), "{name} {p:?}");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn lbp_matches_cpu_on_analytic_surfaces() {
     let Some(engine) = engine_or_skip() else { return };
@@ -154,6 +236,13 @@ fn lbp_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
         let valid = depth.map(|d| d.is_finite());
         let l2 = params(4, HistogramNorm::L2);
         check_features(&engine, &format!("{name} raw depth"), &depth, &valid, &l2);
+        for (t, first) in TOLERANT {
+            let p = tolerant(3, HistogramNorm::L1, t, first);
+            assert!(check_features(&engine, name, &hm.height, &hm.garment, &p), "{name} {p:?}");
+            let raw = format!("{name} raw depth");
+            let p = tolerant(4, HistogramNorm::L2, t, first);
+            assert!(check_features(&engine, &raw, &depth, &valid, &p), "{raw} {p:?}");
+        }
         frames.push((hm.height, hm.garment));
     }
     let (height, garment) = &frames[0];
@@ -194,5 +283,10 @@ fn bad_inputs_are_errors_not_panics() {
             .lbp_features(&height, &Mask::new(8, 6, true), &params(levels, HistogramNorm::L1))
             .unwrap_err();
         assert!(matches!(e, Error::Parameter { .. }), "{e}");
+    }
+    for (t, first) in [(-0.5, 0), (f32::NAN, 0), (f32::INFINITY, 0), (0.05, 6)] {
+        let p = tolerant(3, HistogramNorm::L1, t, first);
+        let e = engine.lbp_features(&height, &Mask::new(8, 6, true), &p).unwrap_err();
+        assert!(matches!(e, Error::Parameter { .. }), "{p:?}: {e}");
     }
 }
