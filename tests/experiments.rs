@@ -27,6 +27,7 @@ fn two_sensor_dataset(dir: &Path) -> PathBuf {
         height: 240,
         sensors: vec![Sensor::Stereo, Sensor::Xtion],
         seed: 5,
+        ..SynthParams::default()
     };
     synthesize(&p.check().unwrap(), &dir.join("data"), false).unwrap().manifest
 }

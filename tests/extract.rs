@@ -139,6 +139,7 @@ fn extract_killed_midway_resumes_to_identical_outputs() {
         height: 600,
         sensors: vec![Sensor::Stereo],
         seed: 1,
+        ..SynthParams::default()
     };
     synthesize(&p.check().unwrap(), &data, false).unwrap();
     let manifest = data.join("manifest.csv");

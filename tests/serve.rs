@@ -32,6 +32,7 @@ fn model() -> &'static Path {
             height: 180,
             sensors: vec![Sensor::Xtion],
             seed: 5,
+            ..SynthParams::default()
         };
         let (_, frames) = synth_frames(dir.path(), &p);
         let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("serve-tiny.model");

@@ -23,6 +23,7 @@ fn small(seed: u64) -> SynthParams {
         height: 120,
         sensors: vec![Sensor::Stereo, Sensor::Xtion],
         seed,
+        ..SynthParams::default()
     }
 }
 
@@ -63,7 +64,10 @@ fn same_seed_same_bytes_and_a_readable_manifest() {
     );
 
     let text = String::from_utf8(ta["manifest.csv"].clone()).unwrap();
-    assert_eq!(text.lines().next(), Some("depth,mask,item,category,sensor,depth_scale_mm"));
+    assert_eq!(
+        text.lines().next(),
+        Some("depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy")
+    );
     let m = Manifest::read(&a.join("manifest.csv")).unwrap();
     assert_eq!(m.frames.len(), 16);
     assert_eq!(m.labels(), vec!["towel".to_string(), "tshirt".to_string()]);
@@ -73,6 +77,8 @@ fn same_seed_same_bytes_and_a_readable_manifest() {
         ("tshirt-00", "tshirt", "stereo")
     );
     assert_eq!(f.depth_scale_mm, 0.1);
+    // The generator states its camera: the default 58 degree lens at 160x120.
+    assert_eq!(f.camera, Some(Intrinsics::default_for(160, 120)));
     assert!(f.depth.ends_with("stereo/tshirt/tshirt-00_c00_depth.png"));
     // Writing what was read and reading it again changes nothing.
     let copy = a.join("copy.csv");
@@ -296,17 +302,22 @@ fn single_garment_output_is_unchanged() {
         height: 64,
         sensors: vec![Sensor::Stereo, Sensor::Xtion],
         seed: 2017,
+        ..SynthParams::default()
     };
     synthesize(&p.check().unwrap(), dir.path(), false).unwrap();
     let files = tree(dir.path());
     let mut all = crc32fast::Hasher::new();
     let mut listing = String::new();
-    for (path, bytes) in &files {
+    // The pixels only: the manifest gained the camera columns (checked below), the PNGs
+    // are what they were (e04a8b2b with the old six-column manifest).
+    for (path, bytes) in files.iter().filter(|(p, _)| *p != "manifest.csv") {
         let crc = crc32fast::hash(bytes);
         all.update(path.as_bytes());
         all.update(&crc.to_le_bytes());
         listing.push_str(&format!("{path} {crc:08x}\n"));
     }
     assert_eq!(files.len(), 33, "{listing}");
-    assert_eq!(format!("{:08x}", all.finalize()), "e04a8b2b", "{listing}");
+    assert_eq!(format!("{:08x}", all.finalize()), "db329eff", "{listing}");
+    let m = Manifest::read(&dir.path().join("manifest.csv")).unwrap();
+    assert!(m.frames.iter().all(|f| f.camera == Some(Intrinsics::default_for(96, 64))));
 }

@@ -44,6 +44,32 @@ pub struct SynthArgs {
     /// configuration rendered by both sensors).
     #[arg(long, default_value = "stereo", value_parser = ["stereo", "xtion", "both"])]
     pub sensor: String,
+    /// Multiplies each sensor model's depth noise (0 = none).
+    #[arg(long, default_value_t = 1.0)]
+    pub noise_scale: f64,
+    /// Millimetres per unit of the written 16-bit depth PNGs (the manifest's depth_scale_mm).
+    #[arg(long, default_value_t = 0.1)]
+    pub depth_unit_mm: f64,
+    /// Horizontal field of view of the camera (degrees; fx = fy from it, principal point
+    /// centred). Without --distance-mm the camera stands tan(29 deg) / tan(fov / 2) times
+    /// farther than 700-900 mm, so the same table area is in view.
+    #[arg(long, default_value_t = 58.0)]
+    pub fov_deg: f64,
+    /// Camera-to-table range MIN,MAX (mm), in place of the lens-scaled 700-900 mm.
+    #[arg(long)]
+    pub distance_mm: Option<String>,
+    /// Domain randomisation: sharp creases, ripples, buckles, hard fold edges, more
+    /// textures and sizes, bowed and grained tables (single scenes).
+    #[arg(long)]
+    pub randomise: bool,
+    /// A TOML file of [[condition]] tables (name, sensor, and optionally noise_scale,
+    /// depth_unit_mm, fov_deg, distance_mm, width, height, randomise): every configuration
+    /// is rendered under each, into DIR/<name>/, one manifest.csv (single scenes).
+    #[arg(long, conflicts_with_all = [
+        "sensor", "noise_scale", "depth_unit_mm", "fov_deg", "distance_mm", "randomise",
+        "width", "height",
+    ])]
+    pub conditions: Option<PathBuf>,
     /// Comma-separated subset of tshirt,shirt,sweater,jeans,towel.
     #[arg(long, default_value = "tshirt,shirt,sweater,jeans,towel", value_delimiter = ',')]
     pub categories: Vec<String>,
@@ -60,7 +86,19 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         _ => vec![Sensor::Stereo, Sensor::Xtion],
     };
     let categories: Vec<String> = a.categories.iter().map(|c| c.trim().to_string()).collect();
+    let distance_mm = a.distance_mm.as_deref().map(parse_distance).transpose()?;
     if a.scene != "single" {
+        let knobs = [
+            ("--noise-scale", a.noise_scale != 1.0),
+            ("--depth-unit-mm", a.depth_unit_mm != 0.1),
+            ("--fov-deg", a.fov_deg != 58.0),
+            ("--distance-mm", distance_mm.is_some()),
+            ("--randomise", a.randomise),
+            ("--conditions", a.conditions.is_some()),
+        ];
+        if let Some((flag, _)) = knobs.iter().find(|k| k.1) {
+            return Err(Error::parameter(format!("{flag} is for --scene single only")));
+        }
         let params = PileParams {
             garments: a.garments,
             categories,
@@ -97,6 +135,10 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         );
         return Ok(());
     }
+    let conditions = match &a.conditions {
+        Some(path) => crate::synth::read_conditions(path)?,
+        None => Vec::new(),
+    };
     let params = SynthParams {
         categories,
         items_per_class: a.items_per_class,
@@ -105,6 +147,12 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         height: a.height,
         sensors,
         seed: a.seed,
+        noise_scale: a.noise_scale,
+        depth_unit_mm: a.depth_unit_mm,
+        fov_deg: a.fov_deg,
+        distance_mm,
+        randomise: a.randomise,
+        conditions,
     }
     .check()?;
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
@@ -116,4 +164,18 @@ pub(super) fn synth_command(a: &SynthArgs) -> Result<()> {
         s.manifest.display()
     );
     Ok(())
+}
+
+/// `MIN,MAX` in mm (checked further by `SynthParams::check`).
+fn parse_distance(text: &str) -> Result<[f64; 2]> {
+    let bad = || Error::parameter(format!("--distance-mm `{text}` must be MIN,MAX in mm"));
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad())?;
+    match v[..] {
+        [lo, hi] => Ok([lo, hi]),
+        _ => Err(bad()),
+    }
 }

@@ -14,8 +14,11 @@ use rayon::prelude::*;
 use std::f64::consts::{PI, TAU};
 
 mod crest;
+mod randomise;
 #[cfg(test)]
 mod tests;
+
+pub use randomise::Profile;
 
 /// The most folds a configuration gets (each doubles the preimages to test per point). Four
 /// folds make up to 16 layers, as tall as a towel folded for a shelf: more stack into towers
@@ -51,6 +54,7 @@ struct Wrinkle {
     half_width: f64,
     height: f64,
     bend: f64,
+    profile: Profile,
 }
 
 /// A heap: a broad Gaussian bump of cloth piled up.
@@ -123,6 +127,8 @@ pub struct Configuration {
     shift: [f64; 2],
     centre_uv: [f64; 2],
     folds: Vec<Fold>,
+    /// Fold edges as steps (no roll-off): only drawn by `randomise`.
+    hard_edges: bool,
     wrinkles: Vec<Wrinkle>,
     heaps: Vec<Heap>,
     /// Footprint bounds on the table `[amin, bmin, amax, bmax]`.
@@ -140,6 +146,7 @@ impl Configuration {
             shift: [0.0, 0.0],
             centre_uv,
             folds: Vec::new(),
+            hard_edges: false,
             wrinkles: Vec::new(),
             heaps: Vec::new(),
             bounds: [0.0; 4],
@@ -230,6 +237,7 @@ impl Configuration {
                 // Cloth wrinkles are about as tall as half wide; taller ones fall over.
                 height: sign * half_width * crumple * uniform(rng, 0.5, 1.1),
                 bend: uniform(rng, -1.0, 1.0) / (half_width * 12.0),
+                profile: Profile::Gaussian,
             });
         }
         for _ in 0..2 + rng.below(4) {
@@ -330,7 +338,9 @@ impl Configuration {
         // Cloth stacks with a little air between layers; the blur rounds fold edges over a
         // few thicknesses, as bent cloth does.
         let stack = layers.map(|&n| (n as f64 * m.thickness_mm * 1.3) as f32);
-        let stacked = gaussian_blur(&stack, 0.5 * s / cell_mm);
+        // Hard edges: blurred over half a thickness only, steps at every fold line.
+        let edge_sigma = if self.hard_edges { 0.5 * m.thickness_mm } else { 0.5 * s };
+        let stacked = gaussian_blur(&stack, edge_sigma / cell_mm);
 
         // Relief fades in over about one wrinkle from the edge.
         let edge = nearest_feature(&garment.map(|&g| !g));
@@ -348,7 +358,7 @@ impl Configuration {
             let texture = fabric_texture(item, texture_rotation, top[(x, y)]);
             // Cloth never sinks into the table, however deep a crease.
             // Thick cloth rolls down to the table over about half a wrinkle, not in a step.
-            let roll = smoothstep(d / (0.5 * s));
+            let roll = if self.hard_edges { 1.0 } else { smoothstep(d / (0.5 * s)) };
             let z = roll * f64::from(stacked[(x, y)]) + fade * relief + texture;
             z.max(0.5 * m.thickness_mm) as f32
         });
@@ -380,7 +390,9 @@ impl Configuration {
             .wrinkles
             .iter()
             .map(|k| {
-                let r = k.half_length + 4.0 * k.half_width + k.bend.abs() * k.half_length.powi(2);
+                let r = k.half_length
+                    + k.profile.reach() * k.half_width
+                    + k.bend.abs() * k.half_length.powi(2);
                 let cell =
                     |v: f64, o: f64, n: usize| ((v - o) / cell_mm).clamp(0.0, n as f64) as usize;
                 [
@@ -416,11 +428,11 @@ impl Wrinkle {
             return 0.0;
         }
         let across = -dx * self.direction[1] + dy * self.direction[0] - self.bend * along * along;
-        if across.abs() > 4.0 * self.half_width {
+        if across.abs() > self.profile.reach() * self.half_width {
             return 0.0;
         }
         let taper = 0.5 + 0.5 * (PI * along / self.half_length).cos();
-        self.height * taper * (-across * across / (2.0 * self.half_width.powi(2))).exp()
+        self.height * taper * self.profile.shape(across, self.half_width)
     }
 }
 
@@ -473,6 +485,9 @@ fn fabric_texture(item: &Item, (s, c): (f64, f64), uv: [f64; 2]) -> f64 {
     let (a, b) = ((c * uv[0] + s * uv[1]) / p, (-s * uv[0] + c * uv[1]) / p);
     let amp = m.texture_amplitude_mm;
     let noise = value_noise(seed, a, b);
+    if let Some(t) = &m.texture {
+        return t.height(amp, a, b, noise);
+    }
     match m.fabric {
         Fabric::Cotton | Fabric::Jaconet => amp * noise,
         // Ribs across the knit, stitches along each rib.

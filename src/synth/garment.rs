@@ -4,6 +4,7 @@
 //! t-shirt is thicker than a thin wool sweater), so no single statistic separates classes.
 
 use super::random::{normal, uniform, Rng};
+use super::randomise::Texture;
 use std::f64::consts::PI;
 
 /// The five garment categories of the paper, in their usual order.
@@ -50,6 +51,9 @@ pub struct Material {
     pub texture_period_mm: f64,
     pub texture_amplitude_mm: f64,
     pub texture_angle: f64,
+    /// A texture in place of the fabric's own ([`crate::synth::randomise`]); `None`: the
+    /// fabric's.
+    pub texture: Option<Texture>,
 }
 
 impl Material {
@@ -86,6 +90,7 @@ impl Material {
             texture_period_mm: uniform(rng, p.0, p.1),
             texture_amplitude_mm: uniform(rng, a.0, a.1),
             texture_angle: uniform(rng, 0.0, PI),
+            texture: None,
         }
     }
 }
@@ -107,6 +112,14 @@ impl Piece {
         let half = [size[0] / 2.0, size[1] / 2.0];
         let corner_mm = 0.15 * half[0].min(half[1]);
         Piece { centre, half, sin_cos: angle.sin_cos(), corner_mm, layers }
+    }
+
+    /// The piece `factor` times as large about the garment's origin.
+    fn scale(&mut self, factor: f64) {
+        for v in self.centre.iter_mut().chain(self.half.iter_mut()) {
+            *v *= factor;
+        }
+        self.corner_mm *= factor;
     }
 
     fn contains(&self, p: [f64; 2]) -> bool {
@@ -132,6 +145,11 @@ impl Silhouette {
     /// Cloth layers at `p` of the flat garment (0 outside it).
     pub fn layers_at(&self, p: [f64; 2]) -> u32 {
         self.pieces.iter().filter(|q| q.contains(p)).map(|q| q.layers).max().unwrap_or(0)
+    }
+
+    /// Makes the garment `factor` times as large (its layers unchanged).
+    pub fn scale(&mut self, factor: f64) {
+        self.pieces.iter_mut().for_each(|q| q.scale(factor));
     }
 
     /// Axis-aligned bounds `[umin, vmin, umax, vmax]`, a little generous.

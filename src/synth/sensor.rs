@@ -13,7 +13,8 @@ use kernels_ref::plane::Intrinsics;
 use rayon::prelude::*;
 
 /// Which depth sensor renders a frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Sensor {
     Stereo,
     Xtion,
@@ -28,8 +29,14 @@ impl Sensor {
     }
 }
 
-/// Millimetres per unit of the depth PNGs the generator writes.
+/// Millimetres per unit of the depth PNGs the generator writes by default
+/// (`SynthParams::depth_unit_mm`).
 pub const DEPTH_UNIT_MM: f64 = 0.1;
+
+/// The range of camera-to-table distances (mm) drawn for the default 58 degree lens.
+pub const DEFAULT_DISTANCE_MM: [f64; 2] = [700.0, 900.0];
+/// The strongest table tilt drawn (degrees).
+pub const MAX_TILT_DEG: f64 = 20.0;
 
 /// Table size (mm): larger than the view, so its edges show only at strong tilts.
 const TABLE_MM: [f64; 2] = [1600.0, 1200.0];
@@ -51,8 +58,8 @@ pub struct Scene {
 impl Scene {
     pub fn draw(rng: &mut Rng) -> Scene {
         Scene {
-            distance_mm: uniform(rng, 700.0, 900.0),
-            tilt: uniform(rng, 5.0, 20.0).to_radians(),
+            distance_mm: uniform(rng, DEFAULT_DISTANCE_MM[0], DEFAULT_DISTANCE_MM[1]),
+            tilt: uniform(rng, 5.0, MAX_TILT_DEG).to_radians(),
             azimuth: uniform(rng, 0.0, std::f64::consts::TAU),
         }
     }
@@ -223,23 +230,55 @@ fn first_crossing(step: impl Fn(f64) -> (f64, f64), from: f64, to: f64) -> f64 {
     t
 }
 
-/// What `sensor` records of the true depth `z` (mm): depth PNG units, 0 = no reading.
-pub fn measure(sensor: Sensor, z: &Grid<f32>, cam: &Intrinsics, rng: &mut Rng) -> Grid<u16> {
-    let to_units = |mm: f64| (mm / DEPTH_UNIT_MM).round().clamp(0.0, 65535.0) as u16;
+/// The deepest reading (mm) of a table whose centre is at most `max_distance_mm` away, or
+/// of the floor right below its edges: a depth unit must hold it in 16 bits. Floor seen
+/// farther out (only at strong tilts) saturates at the largest value.
+pub fn deepest_reading_mm(max_distance_mm: f64) -> f64 {
+    let half_diagonal = TABLE_MM[0].hypot(TABLE_MM[1]) / 2.0;
+    max_distance_mm + half_diagonal * MAX_TILT_DEG.to_radians().sin() + FLOOR_DROP_MM
+}
+
+/// How a sensor's readings are scaled and stored.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Readout {
+    /// Multiplies the sensor model's depth noise (1 = the model's own).
+    pub noise_scale: f64,
+    /// Millimetres per unit of the stored 16-bit depth.
+    pub depth_unit_mm: f64,
+}
+
+impl Default for Readout {
+    fn default() -> Self {
+        Readout { noise_scale: 1.0, depth_unit_mm: DEPTH_UNIT_MM }
+    }
+}
+
+/// What `sensor` records of the true depth `z` (mm): depth in units of
+/// `readout.depth_unit_mm`, 0 = no reading.
+pub fn measure(
+    sensor: Sensor,
+    z: &Grid<f32>,
+    cam: &Intrinsics,
+    rng: &mut Rng,
+    readout: Readout,
+) -> Grid<u16> {
+    let unit = readout.depth_unit_mm;
+    let to_units = |mm: f64| (mm / unit).round().clamp(0.0, 65535.0) as u16;
     match sensor {
         Sensor::Stereo => {
             let mut noise = NormalStream::new(rng);
+            let sd = 0.15 * readout.noise_scale;
             let data = z
                 .data()
                 .iter()
                 .map(|&d| {
                     let d = f64::from(d);
-                    to_units(d + 0.15 * (d / 800.0).powi(2) * noise.draw())
+                    to_units(d + sd * (d / 800.0).powi(2) * noise.draw())
                 })
                 .collect();
             Grid::from_vec(z.width(), z.height(), data)
         }
-        Sensor::Xtion => xtion(z, cam, rng, to_units),
+        Sensor::Xtion => xtion(z, cam, rng, 1.5 * readout.noise_scale, to_units),
     }
 }
 
@@ -247,6 +286,7 @@ fn xtion(
     z: &Grid<f32>,
     cam: &Intrinsics,
     rng: &mut Rng,
+    sd: f64,
     to_units: impl Fn(f64) -> u16,
 ) -> Grid<u16> {
     let (w, h) = (z.width(), z.height());
@@ -258,7 +298,7 @@ fn xtion(
     for y in 0..h {
         for x in 0..w {
             let d = f64::from(smooth[(x, y)]);
-            let noisy = d + 1.5 * (d / 800.0).powi(2) * noise.draw();
+            let noisy = d + sd * (d / 800.0).powi(2) * noise.draw();
             let disparity = (fb / noisy * XTION_SUBPIXEL).round() / XTION_SUBPIXEL;
             let hole = shadowed(z, x, y) || noise.rng().next_f64() < 0.002;
             if !hole && disparity > 0.0 && (400.0..=4000.0).contains(&noisy) {

@@ -3,13 +3,23 @@ use super::*;
 /// Highest point (mm) of each of the default dataset's first `configs` configurations of
 /// its first `items` items of `category`.
 fn tallest_points(category: &str, items: usize, configs: usize) -> Vec<f64> {
+    tallest_points_under(&Condition::default(), category, items, configs)
+}
+
+/// [`tallest_points`] under condition `cond`.
+fn tallest_points_under(
+    cond: &Condition,
+    category: &str,
+    items: usize,
+    configs: usize,
+) -> Vec<f64> {
     let p = SynthParams::default();
     let class = p.categories.iter().position(|c| c == category).unwrap();
     let mut out = Vec::new();
     for item in 0..items {
         for config in 0..configs {
-            let (_, _, cloth) = frame_cloth(&p, class, item, config);
-            out.push(f64::from(cloth.height.data().iter().fold(0.0f32, |m, &h| m.max(h))));
+            let c = frame_cloth(&p, cond, class, item, config);
+            out.push(f64::from(c.cloth.height.data().iter().fold(0.0f32, |m, &h| m.max(h))));
         }
     }
     out.sort_by(f64::total_cmp);

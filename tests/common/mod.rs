@@ -42,6 +42,7 @@ pub fn tiny_synth_params() -> clothsort::synth::SynthParams {
         height: 240,
         sensors: vec![clothsort::synth::Sensor::Stereo],
         seed: 2,
+        ..clothsort::synth::SynthParams::default()
     }
 }
 

@@ -20,7 +20,7 @@ mod tests;
 use super::crumple::{CellGrid, ClothHeights, Configuration};
 use super::garment::{Item, CATEGORIES};
 use super::random::{stream, uniform, Rng};
-use super::sensor::{march, measure, Hit, Scene};
+use super::sensor::{march, measure, Hit, Readout, Scene};
 use super::{draw_item, item_id, Sensor};
 use crate::error::{Error, Result};
 use crate::io::{MASK_BACKGROUND, MASK_GARMENT, MASK_TABLE};
@@ -360,7 +360,7 @@ impl Pile {
             .iter()
             .map(|&s| {
                 let mut noise = stream(self.seed, 30 + s as u64, self.index as u64, present_key);
-                (s, measure(s, &z, &self.camera, &mut noise))
+                (s, measure(s, &z, &self.camera, &mut noise, Readout::default()))
             })
             .collect();
         let mut visible_px = vec![0usize; self.garments.len()];

@@ -101,7 +101,7 @@ fn pile_views(pile: &Pile, min_visible_px: usize, out: &Path) -> Result<Vec<Mani
                     category: garment.category.clone(),
                     sensor: sensor.name().to_string(),
                     depth_scale_mm: DEPTH_UNIT_MM as f32,
-                    camera: None,
+                    camera: Some(pile.camera),
                 });
             }
         }
