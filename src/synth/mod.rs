@@ -436,4 +436,6 @@ fn write_view(
 }
 
 #[cfg(test)]
+mod randomise_tests;
+#[cfg(test)]
 mod tests;

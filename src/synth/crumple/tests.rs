@@ -10,6 +10,7 @@ fn flat_towel() -> (Item, Configuration) {
         shift: [0.0, 0.0],
         centre_uv: [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0],
         folds: Vec::new(),
+        hard_edges: false,
         wrinkles: Vec::new(),
         heaps: Vec::new(),
         bounds: [0.0; 4],
@@ -47,6 +48,7 @@ fn a_known_wrinkle_has_its_crest_on_its_ridge_line() {
         half_width: 12.0,
         height: 10.0 * t,
         bend: 0.0,
+        profile: Profile::Gaussian,
     });
     let c = cfg.heights_on(&item, cfg.grid(&item, 1.0), true);
     let crest = c.crest.as_ref().unwrap();
@@ -110,4 +112,62 @@ fn a_fold_creases_the_cloth_along_its_line() {
         inside += in_row;
     }
     assert!(inside > 100, "{inside} crease cells");
+}
+
+#[test]
+fn profiles_have_their_hand_computed_shapes() {
+    let hw = 10.0;
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    assert!(close(Profile::Gaussian.shape(10.0, hw), (-0.5f64).exp()));
+    // The V: half at one half-width, nothing from two on, a kink on the ridge.
+    assert!(close(Profile::Sharp.shape(10.0, hw), 0.5));
+    assert!(close(Profile::Sharp.shape(-20.0, hw), 0.0));
+    assert!(close(Profile::Sharp.shape(1.0, hw) - Profile::Sharp.shape(0.0, hw), -0.05));
+    // The ripple: a trough half a wavelength out, a crest a wavelength out.
+    let ripple = Profile::Ripple { wavelength: 30.0 };
+    let envelope = |x: f64| (-x * x / (2.0 * 25.0 * 25.0)).exp();
+    assert!(close(ripple.shape(15.0, hw), -envelope(15.0)));
+    assert!(close(ripple.shape(30.0, hw), envelope(30.0)));
+    // The buckle: sigma 5 mm on the steep (positive) side, 15 mm on the other.
+    let buckle = Profile::Buckle { asymmetry: 0.5 };
+    assert!(close(buckle.shape(5.0, hw), (-0.5f64).exp()));
+    assert!(close(buckle.shape(-15.0, hw), (-0.5f64).exp()));
+    assert_eq!(Profile::Gaussian.reach(), 4.0);
+    assert_eq!(buckle.reach(), 6.0);
+}
+
+#[test]
+fn hard_fold_edges_are_steps() {
+    let (mut item, mut cfg) = flat_towel();
+    // No texture: only the layers make the height.
+    item.material.texture = Some(crate::synth::randomise::Texture::Smooth);
+    let mut points = cfg.footprint_samples(&item);
+    let fold = fold_through(&points, 0.3, 0.4);
+    for p in points.iter_mut() {
+        if fold.side(*p) > 0.0 {
+            *p = fold.reflect(*p);
+        }
+    }
+    cfg.folds.push(fold);
+    cfg.bounds = bounds_of(&points);
+    // The steepest rise between two garment cells, per cell of 1 mm.
+    let steepest = |cfg: &Configuration| {
+        let c = cfg.heights(&item, 1.0);
+        let (h, g) = (&c.height, &c.garment);
+        let mut m = 0.0f32;
+        for y in 0..h.height() {
+            for x in 1..h.width() {
+                if g[(x, y)] && g[(x - 1, y)] {
+                    m = m.max((h[(x, y)] - h[(x - 1, y)]).abs());
+                }
+            }
+        }
+        f64::from(m)
+    };
+    let soft = steepest(&cfg);
+    cfg.hard_edges = true;
+    let hard = steepest(&cfg);
+    // A flap of 1.3 t on the cloth below, blurred over t / 2 instead of half a wrinkle.
+    let t = item.material.thickness_mm;
+    assert!(hard > 0.3 * t && hard > 3.0 * soft, "hard {hard}, soft {soft} mm per mm, t {t}");
 }
