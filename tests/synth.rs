@@ -321,3 +321,136 @@ fn single_garment_output_is_unchanged() {
     let m = Manifest::read(&dir.path().join("manifest.csv")).unwrap();
     assert!(m.frames.iter().all(|f| f.camera == Some(Intrinsics::default_for(96, 64))));
 }
+
+#[test]
+fn the_manifest_states_each_knobs_camera_and_depth_unit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = SynthParams {
+        categories: vec!["shirt".into(), "towel".into()],
+        items_per_class: 2,
+        configs_per_item: 1,
+        fov_deg: 40.0,
+        depth_unit_mm: 1.0,
+        sensors: vec![Sensor::Stereo, Sensor::Xtion],
+        seed: 4,
+        ..SynthParams::default()
+    };
+    synthesize(&p.check().unwrap(), dir.path(), false).unwrap();
+    let m = Manifest::read(&dir.path().join("manifest.csv")).unwrap();
+    assert_eq!(m.frames.len(), 8);
+    let f = 320.0 / 20.0f64.to_radians().tan();
+    for row in &m.frames {
+        assert_eq!(row.depth_scale_mm, 1.0);
+        assert_eq!(row.camera, Some(Intrinsics { fx: f, fy: f, cx: 319.5, cy: 239.5 }));
+        // Whole millimetres: the table is 1066-1371 mm (lens-scaled) away.
+        let opts = DepthReadOptions { depth_scale_mm: 1.0, max_pixels: 1 << 20 };
+        let depth = read_depth(&row.depth, &opts).unwrap();
+        let centre = depth[(320, 240)];
+        assert!((900.0..1600.0).contains(&centre) && centre.fract() == 0.0, "{centre}");
+    }
+}
+
+/// Runs `clothsort synth` with `args`: exit code and stderr.
+fn synth_cli(args: &[&str]) -> (Option<i32>, String) {
+    let o = Command::new(BIN).arg("synth").args(args).output().unwrap();
+    (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+#[test]
+fn a_conditions_file_renders_the_same_items_under_each_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("two.toml");
+    std::fs::write(
+        &file,
+        "[[condition]]\nname = \"near-stereo\"\nsensor = \"stereo\"\nwidth = 160\nheight = 120\n\n\
+         [[condition]]\nname = \"far.xtion_3\"\nsensor = \"xtion\"\nnoise_scale = 3.0\n\
+         depth_unit_mm = 0.5\nfov_deg = 40.0\ndistance_mm = [1000.0, 1100.0]\nwidth = 200\n\
+         height = 150\nrandomise = true\n",
+    )
+    .unwrap();
+    let out = dir.path().join("o");
+    let f = file.to_str().unwrap();
+    let common = ["--categories", "tshirt,towel", "--items-per-class", "2", "--configs-per-item"];
+    let (code, err) = synth_cli(
+        &[&["--conditions", f, "--out", out.to_str().unwrap()], &common[..], &["2"]].concat(),
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let m = Manifest::read(&out.join("manifest.csv")).unwrap();
+    assert_eq!(m.frames.len(), 2 * 2 * 2 * 2);
+    let items = |name: &str| -> Vec<(String, String)> {
+        let rows = m.frames.iter().filter(|r| r.sensor == name);
+        rows.map(|r| (r.item.clone(), r.depth.file_name().unwrap().to_string_lossy().into()))
+            .collect()
+    };
+    assert_eq!(items("near-stereo").len(), 8);
+    assert_eq!(items("near-stereo"), items("far.xtion_3"), "the same items and configurations");
+    for r in &m.frames {
+        let rel = r.depth.strip_prefix(&out).unwrap();
+        assert!(rel.starts_with(Path::new(&r.sensor).join(&r.category)), "{}", rel.display());
+        let (scale, width) = if r.sensor == "near-stereo" { (0.1, 160) } else { (0.5, 200) };
+        assert_eq!(r.depth_scale_mm, scale);
+        let cam = r.camera.unwrap();
+        assert_eq!(cam.cx, (width as f64 - 1.0) / 2.0);
+        let mask = read_mask(r.mask.as_ref().unwrap(), width, width * 3 / 4, 1 << 20).unwrap();
+        assert!(mask.data().contains(&2));
+    }
+    let far = m.frames.iter().find(|r| r.sensor == "far.xtion_3").unwrap();
+    assert_eq!(far.camera.unwrap().fx, 100.0 / 20.0f64.to_radians().tan());
+}
+
+#[test]
+fn bad_conditions_files_are_one_line_errors_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let ok = "[[condition]]\nname = \"a\"\nsensor = \"stereo\"\n";
+    for (what, text, expect) in [
+        ("syntax", "[[condition]\nname = \"a\"", "condition"),
+        ("unknown key", "[[condition]]\nname = \"a\"\nsensor = \"stereo\"\nlens = 3\n", "lens"),
+        ("duplicate", &format!("{ok}{ok}"), "`a` given twice"),
+        ("bad name", "[[condition]]\nname = \"a/b\"\nsensor = \"stereo\"\n", "`a/b`"),
+        ("no sensor", "[[condition]]\nname = \"a\"\n", "sensor"),
+        ("bad sensor", "[[condition]]\nname = \"a\"\nsensor = \"lidar\"\n", "lidar"),
+        ("none", "", "condition"),
+        ("bad value", &format!("{ok}fov_deg = 5.0\n"), "condition `a`: fov_deg 5"),
+        ("overflow", &format!("{ok}depth_unit_mm = 0.01\n"), "depth_unit_mm 0.01 overflows"),
+    ] {
+        let file = dir.path().join(format!("{}.toml", what.replace(' ', "_")));
+        std::fs::write(&file, text).unwrap();
+        let (code, err) =
+            synth_cli(&["--conditions", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(code, Some(2), "{what}: {err}");
+        assert_eq!(err.lines().count(), 1, "{what}: {err}");
+        assert!(err.contains(file.to_str().unwrap()) && err.contains(expect), "{what}: {err}");
+    }
+    // The file's settings cannot be mixed with the single-condition flags.
+    let file = dir.path().join("ok.toml");
+    std::fs::write(&file, ok).unwrap();
+    for flag in [["--sensor", "xtion"], ["--noise-scale", "2"], ["--width", "320"]] {
+        let args =
+            [&["--conditions", file.to_str().unwrap(), "--out", out.to_str().unwrap()], &flag[..]];
+        assert_eq!(synth_cli(&args.concat()).0, Some(2), "{flag:?}");
+    }
+}
+
+#[test]
+fn bad_knobs_are_one_line_errors_naming_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    for (args, flag) in [
+        (vec!["--noise-scale=-1"], "--noise-scale -1"),
+        (vec!["--noise-scale", "NaN"], "--noise-scale NaN"),
+        (vec!["--depth-unit-mm", "0"], "--depth-unit-mm 0"),
+        (vec!["--depth-unit-mm", "0.02"], "--depth-unit-mm 0.02 overflows"),
+        (vec!["--fov-deg", "10"], "--fov-deg 10"),
+        (vec!["--distance-mm", "900,700"], "--distance-mm 900,700"),
+        (vec!["--distance-mm", "800"], "--distance-mm `800`"),
+        (vec!["--distance-mm", "a,b"], "--distance-mm `a,b`"),
+        (vec!["--randomise", "--scene", "pile"], "--randomise is for --scene single"),
+        (vec!["--fov-deg", "40", "--scene", "pile-views"], "--fov-deg is for --scene single"),
+    ] {
+        let (code, err) = synth_cli(&[&["--out", out.to_str().unwrap()], &args[..]].concat());
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?}: {err}");
+    }
+}
