@@ -27,6 +27,8 @@ pub struct FrameRecord {
     pub bsp: Vec<f32>,
     /// FINDDD descriptors of the baseline, [`FINDDD_DIMS`] values each, row-major.
     pub finddd: Vec<f32>,
+    /// Footprint of one pixel on the garment (mm) the frame was computed at (0 when unknown).
+    pub pixel_mm: f64,
 }
 
 impl FrameRecord {
@@ -41,12 +43,14 @@ impl FrameRecord {
             tsd: f.blocks.tsd.clone(),
             bsp: f.bsp.iter().flatten().copied().collect(),
             finddd: f.finddd.iter().flatten().copied().collect(),
+            pixel_mm: f.pixel_mm,
         }
     }
 }
 
 /// The records of every manifest frame from `cache` (an `extract --out` folder), extracting
-/// the frames not there yet. Frames that fail are an error naming the first of them.
+/// the frames not there yet. Frames that fail are an error naming the first of them. When
+/// any frame's camera was assumed, prints the run's one `note:` line on stderr.
 pub fn load_frames(
     manifest: &Manifest,
     manifest_dir: &Path,
@@ -64,6 +68,7 @@ pub fn load_frames(
         max_pixels,
     };
     let summary = extract(manifest, manifest_dir, params, &opts)?;
+    summary.cameras.print_note();
     if let Some((path, why)) = summary.failed.first() {
         return Err(Error::input(format!(
             "{} of {} frames failed, first {}: {why}",
@@ -117,6 +122,7 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
         sensor: text_field("sensor"),
         bsp,
         finddd,
+        pixel_mm: v["pixel_mm"].as_f64().unwrap_or(0.0),
     })
 }
 

@@ -5,12 +5,16 @@
 //! without recomputing surfaces) and `frames/<key>.finddd.npy` (the FINDDD baseline's
 //! descriptors). All are written atomically, the JSON last: a frame whose JSON and
 //! descriptor files exist is done, and a rerun skips it (a folder from before FINDDD gets its
-//! frames recomputed). `params.json` records the stage parameters the folder was made with;
+//! frames recomputed). Each frame's JSON records the intrinsics it was computed with
+//! (`camera`, `camera_source`); a frame whose intrinsics differ from the ones this run
+//! resolves for it (another `--camera`, `--fov-deg` or manifest `fx,fy,cx,cy`) is recomputed,
+//! never reused. `params.json` records the stage parameters the folder was made with;
 //! a run with other parameters is refused rather than mixing two kinds of features. `index.csv` lists every finished frame in the
 //! output folder, rebuilt at the end of each run, so shards running on several machines into
 //! one shared folder leave a complete index behind the last one.
 
 use crate::backend::Backend;
+use crate::camera::{camera_json, CameraSource, CameraTally, UsedCamera};
 use crate::error::{Error, Result};
 use crate::io::{write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest, ManifestFrame};
 use crate::params::CheckedParams;
@@ -59,6 +63,8 @@ pub struct ExtractSummary {
     /// (depth file, one-line error) of frames that could not be processed.
     pub failed: Vec<(PathBuf, String)>,
     pub seconds: f64,
+    /// The cameras of the shard's finished frames (reused or computed): for the run's note.
+    pub cameras: CameraTally,
 }
 
 /// The file-name key of a frame: its depth path relative to the manifest's folder, with
@@ -89,15 +95,22 @@ pub fn extract(
         .collect();
     check_params_file(&opts.out, params)?;
     let key = |f: &ManifestFrame| frame_key(manifest_dir, &f.depth);
-    let todo: Vec<&ManifestFrame> =
-        mine.iter().copied().filter(|f| !is_done(&frames_dir, &key(f))).collect();
+    let mut cameras = CameraTally::default();
+    let mut todo: Vec<&ManifestFrame> = Vec::new();
+    for &f in &mine {
+        match reusable(&frames_dir, &key(f), &params.for_frame(f.camera))? {
+            Some((camera, w, h)) => cameras.add(&camera, w, h),
+            None => todo.push(f),
+        }
+    }
     let bar = progress_bar(todo.len(), "frames", true);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs)
         .build()
         .map_err(|e| Error::parameter(format!("--jobs {}: {e}", opts.jobs)))?;
     let start = Instant::now();
-    let results: Vec<std::result::Result<(), (PathBuf, String)>> = pool.install(|| {
+    type Done = (UsedCamera, usize, usize);
+    let results: Vec<std::result::Result<Done, (PathBuf, String)>> = pool.install(|| {
         todo.par_iter()
             .map(|f| {
                 let r = extract_frame(f, manifest_dir, &frames_dir, params, opts);
@@ -107,7 +120,13 @@ pub fn extract(
             .collect()
     });
     bar.finish_and_clear();
-    let failed: Vec<(PathBuf, String)> = results.into_iter().filter_map(|r| r.err()).collect();
+    let mut failed: Vec<(PathBuf, String)> = Vec::new();
+    for r in results {
+        match r {
+            Ok((camera, w, h)) => cameras.add(&camera, w, h),
+            Err(e) => failed.push(e),
+        }
+    }
     write_index(manifest, manifest_dir, &opts.out)?;
     Ok(ExtractSummary {
         in_shard: mine.len(),
@@ -115,21 +134,24 @@ pub fn extract(
         computed: todo.len() - failed.len(),
         failed,
         seconds: start.elapsed().as_secs_f64(),
+        cameras,
     })
 }
 
-/// One frame: BSP descriptors first, the JSON (the "done" marker) last.
+/// One frame, with the manifest row's camera when it states one: BSP descriptors first, the
+/// JSON (the "done" marker) last. Returns the camera used and the frame's size.
 fn extract_frame(
     f: &ManifestFrame,
     manifest_dir: &Path,
     dir: &Path,
     params: &CheckedParams,
     opts: &ExtractOptions,
-) -> Result<()> {
+) -> Result<(UsedCamera, usize, usize)> {
     let key = frame_key(manifest_dir, &f.depth);
     let read = DepthReadOptions { depth_scale_mm: f.depth_scale_mm, max_pixels: opts.max_pixels };
     let backend = &opts.backend;
-    let features = features_of_files(backend, &f.depth, f.mask.as_deref(), &read, params, false)?;
+    let params = params.for_frame(f.camera);
+    let features = features_of_files(backend, &f.depth, f.mask.as_deref(), &read, &params, false)?;
     let flat: Vec<f32> = features.bsp.iter().flatten().copied().collect();
     write_npy_matrix_f32(&dir.join(format!("{key}.bsp.npy")), features.bsp.len(), 25, &flat)?;
     let flat: Vec<f32> = features.finddd.iter().flatten().copied().collect();
@@ -146,7 +168,52 @@ fn extract_frame(
         "category": f.category, "sensor": f.sensor, "depth_scale_mm": scale,
     });
     let text = serde_json::to_string(&json).expect("JSON values serialise");
-    write_atomic(&dir.join(format!("{key}.json")), |w| w.write_all(text.as_bytes()))
+    write_atomic(&dir.join(format!("{key}.json")), |w| w.write_all(text.as_bytes()))?;
+    Ok((features.camera, features.width, features.height))
+}
+
+/// A finished frame computed with the camera `params` resolve for it: that camera and the
+/// frame's size. `None` when the frame must be (re)computed: missing files, an unreadable
+/// JSON, or other intrinsics. A frame from before the `camera` field was computed with
+/// `[camera]` or the default, so it is reused exactly when this run resolves one of those;
+/// its JSON then gains the fields, as does one whose intrinsics match under another source.
+fn reusable(
+    frames: &Path,
+    key: &str,
+    params: &CheckedParams,
+) -> Result<Option<(UsedCamera, usize, usize)>> {
+    if !is_done(frames, key) {
+        return Ok(None);
+    }
+    let path = frames.join(format!("{key}.json"));
+    let Some(mut json) = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Ok(None);
+    };
+    let size = |k: &str| json[k].as_u64().map(|v| v as usize);
+    let (Some(w), Some(h)) = (size("width"), size("height")) else { return Ok(None) };
+    let expected = params.camera_for(w, h);
+    let (camera, source) = camera_json(&expected);
+    let stored = &json["camera"];
+    let same = if stored.is_null() {
+        matches!(expected.source, CameraSource::Params | CameraSource::Default)
+    } else {
+        let value = |k: &str| stored[k].as_f64();
+        let i = &expected.intrinsics;
+        [value("fx"), value("fy"), value("cx"), value("cy")] == [i.fx, i.fy, i.cx, i.cy].map(Some)
+    };
+    if !same {
+        return Ok(None);
+    }
+    if json["camera"] != camera || json["camera_source"] != source {
+        json["camera"] = camera;
+        json["camera_source"] = source;
+        let text = serde_json::to_string(&json).expect("JSON values serialise");
+        write_atomic(&path, |w| w.write_all(text.as_bytes()))?;
+    }
+    Ok(Some((expected, w, h)))
 }
 
 /// Whether frame `key` has every file a finished frame has.

@@ -141,6 +141,7 @@ impl std::str::FromStr for BlockSet {
 /// let f = FrameRecord {
 ///     item: "a".into(), category: "towel".into(), sensor: "stereo".into(),
 ///     si: vec![0.5; 9], lbp: vec![0.1; 174], tsd: vec![0.0; 100], bsp: vec![], finddd: vec![],
+///     pixel_mm: 2.0,
 /// };
 /// let v = fuse(&"S,L".parse::<BlockSet>().unwrap(), &f, &LocalCodes::default());
 /// assert_eq!(v.len(), 174 + 9);

@@ -4,6 +4,7 @@
 //! runs the pipeline, writes results and drives it all from the `clothsort` command line.
 pub mod backend;
 pub mod bundled;
+pub mod camera;
 pub mod classifier;
 pub mod cli;
 pub mod dataset;

@@ -28,6 +28,56 @@ pub struct Model {
     pub encoder: FeatureEncoder,
     pub settings: ClassifierSettings,
     pub classifier: TrainedClassifier,
+    /// The training frames' pixel footprint on the garment, for `classify`'s check that a
+    /// frame was seen through a like camera. Absent in models from before it was stored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_footprint: Option<PixelFootprint>,
+}
+
+/// Median and 10th-90th percentile range of the training frames' `pixel_mm`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PixelFootprint {
+    pub median_mm: f64,
+    pub p10_mm: f64,
+    pub p90_mm: f64,
+}
+
+impl PixelFootprint {
+    /// The footprint of frames with these `pixel_mm` (non-positive values, unknown, are
+    /// skipped); `None` when no frame has one. Percentiles are the nearest-rank sample at
+    /// `round(p * (n - 1))`.
+    ///
+    /// ```
+    /// use clothsort::model::PixelFootprint;
+    /// let f = PixelFootprint::of(&[5.0, 1.0, 3.0, 2.0, 4.0, 0.0]).unwrap();
+    /// assert_eq!((f.median_mm, f.p10_mm, f.p90_mm), (3.0, 1.0, 5.0));
+    /// assert_eq!(PixelFootprint::of(&[0.0]), None);
+    /// ```
+    pub fn of(pixel_mm: &[f64]) -> Option<PixelFootprint> {
+        let mut v: Vec<f64> =
+            pixel_mm.iter().copied().filter(|p| p.is_finite() && *p > 0.0).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let at = |p: f64| v[(p * (v.len() - 1) as f64).round() as usize];
+        Some(PixelFootprint { median_mm: at(0.5), p10_mm: at(0.1), p90_mm: at(0.9) })
+    }
+
+    /// `frame_mm / median`, when it is beyond a factor 2 either way (the blocks measured in
+    /// millimetres then see another scale than they were trained on).
+    ///
+    /// ```
+    /// use clothsort::model::PixelFootprint;
+    /// let f = PixelFootprint { median_mm: 2.0, p10_mm: 1.8, p90_mm: 2.2 };
+    /// assert_eq!(f.mismatch(4.0), None);
+    /// assert_eq!(f.mismatch(4.2), Some(2.1));
+    /// assert_eq!(f.mismatch(0.8), Some(0.4));
+    /// ```
+    pub fn mismatch(&self, frame_mm: f64) -> Option<f64> {
+        let ratio = frame_mm / self.median_mm;
+        (!(0.5..=2.0).contains(&ratio)).then_some(ratio)
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -38,6 +88,8 @@ struct Header {
     labels: Vec<String>,
     blocks: String,
     classifier: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pixel_footprint: Option<PixelFootprint>,
 }
 
 impl Model {
@@ -57,7 +109,9 @@ impl Model {
         let mut settings = settings.clone();
         settings.seed = seed;
         let classifier = settings.fit(&x, &y, labels.len())?;
-        Ok(Model { labels, feature_params, encoder, settings, classifier })
+        let pixel_mm: Vec<f64> = frames.iter().map(|f| f.pixel_mm).collect();
+        let pixel_footprint = PixelFootprint::of(&pixel_mm);
+        Ok(Model { labels, feature_params, encoder, settings, classifier, pixel_footprint })
     }
 
     /// The checked per-frame parameters for classifying with this model: its training
@@ -90,6 +144,7 @@ impl Model {
             labels: self.labels.clone(),
             blocks: self.encoder.blocks.name(),
             classifier: self.settings.kind.name().to_string(),
+            pixel_footprint: self.pixel_footprint,
         };
         let header = serde_json::to_string(&header).expect("the header serialises");
         write_atomic(path, |w| {

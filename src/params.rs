@@ -1,6 +1,7 @@
 //! Every stage parameter of the per-frame pipeline in one tree, read from TOML or JSON and
 //! validated once into [`CheckedParams`] (the linfa pattern: nothing downstream re-checks).
 
+use crate::camera::{intrinsics_valid, resolve, Lens, UsedCamera};
 use crate::error::{Error, Result};
 use kernels_ref::bsp::BspParams;
 use kernels_ref::bspline_surface::SurfaceParams;
@@ -39,11 +40,15 @@ pub struct FeatureParams {
     pub finddd: FindddParams,
 }
 
-/// Parameters that passed [`FeatureParams::check`], and whether the FINDDD stage runs.
+/// Parameters that passed [`FeatureParams::check`], whether the FINDDD stage runs, and the
+/// cameras stated beside them (a flag's lens, a manifest row's intrinsics): what
+/// [`CheckedParams::camera_for`] resolves.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CheckedParams {
     params: FeatureParams,
     finddd: bool,
+    lens: Option<Lens>,
+    frame_camera: Option<Intrinsics>,
 }
 
 impl std::ops::Deref for CheckedParams {
@@ -69,6 +74,32 @@ impl CheckedParams {
     /// Whether the pipeline computes FINDDD descriptors (otherwise it leaves them empty).
     pub fn computes_finddd(&self) -> bool {
         self.finddd
+    }
+
+    /// The same parameters with a lens stated on the command line (`--camera`, `--fov-deg`),
+    /// which wins over `[camera]`.
+    pub fn with_lens(self, lens: Option<Lens>) -> CheckedParams {
+        CheckedParams { lens, ..self }
+    }
+
+    /// The parameters for one manifest frame: its own intrinsics, when the row states them,
+    /// win over every other camera.
+    pub fn for_frame(&self, camera: Option<Intrinsics>) -> CheckedParams {
+        CheckedParams { frame_camera: camera, ..self.clone() }
+    }
+
+    /// The camera of a `w x h` frame: the manifest row's, the flag's, `[camera]`, or the
+    /// 58 degree default, in that order (see [`crate::camera`]).
+    ///
+    /// ```
+    /// use clothsort::camera::{CameraSource, Lens};
+    /// let p = clothsort::params::CheckedParams::default();
+    /// assert_eq!(p.camera_for(640, 480).source, CameraSource::Default);
+    /// let p = p.with_lens(Some(Lens::FovDeg(40.0)));
+    /// assert_eq!(p.camera_for(640, 480).source, CameraSource::Flag);
+    /// ```
+    pub fn camera_for(&self, w: usize, h: usize) -> UsedCamera {
+        resolve(self.frame_camera, self.lens.as_ref(), self.params.camera, w, h)
     }
 }
 
@@ -103,10 +134,7 @@ impl FeatureParams {
             .collect::<std::result::Result<(), String>>()
             .map_err(Error::parameter)?;
         if let Some(c) = &self.camera {
-            let ok = [c.fx, c.fy].iter().all(|f| f.is_finite() && *f > 0.0)
-                && c.cx.is_finite()
-                && c.cy.is_finite();
-            if !ok {
+            if !intrinsics_valid(c) {
                 return Err(Error::parameter("camera: fx and fy must be > 0, cx and cy finite"));
             }
         }
@@ -115,7 +143,7 @@ impl FeatureParams {
                 return Err(Error::parameter(format!("pixel_mm must be > 0, got {mm}")));
             }
         }
-        Ok(CheckedParams { params: self, finddd: true })
+        Ok(CheckedParams { params: self, finddd: true, lens: None, frame_camera: None })
     }
 
     /// Reads a parameter file: JSON when it ends in `.json`, TOML otherwise.

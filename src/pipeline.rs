@@ -3,6 +3,7 @@
 //! timed. The GPU engine (a later issue) runs the same stages and must agree with these.
 
 use crate::backend::Backend;
+use crate::camera::UsedCamera;
 use crate::error::{Error, Result};
 use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::params::CheckedParams;
@@ -15,7 +16,6 @@ use kernels_ref::finddd::{finddd_descriptors, FINDDD_DIMS};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMap};
 use kernels_ref::lbp::lbp_features;
-use kernels_ref::plane::Intrinsics;
 use kernels_ref::ridges::{coarse_level_k2, ridge_candidates, ridges};
 use kernels_ref::shape_index::{filtered_classes, shape_index_maps, si_histogram, SI_CLASSES};
 use kernels_ref::tsd::tsd_histogram;
@@ -37,6 +37,8 @@ pub struct Blocks {
 pub struct FrameFeatures {
     pub width: usize,
     pub height: usize,
+    /// The intrinsics the frame was computed with, and where they came from.
+    pub camera: UsedCamera,
     pub pixel_mm: f64,
     pub heights: HeightMap,
     pub blocks: Blocks,
@@ -103,6 +105,7 @@ pub fn features_of_files(
 /// The dense half of the pipeline (height map to LBP), its maps in the fit window.
 pub struct DenseFeatures {
     pub heights: HeightMap,
+    pub camera: UsedCamera,
     pub pixel_mm: f64,
     /// `(x0, y0, w, h)` of the fit window in the frame.
     pub window: (usize, usize, usize, usize),
@@ -160,7 +163,8 @@ pub fn dense_features(
     check_frame(depth, labels)?;
     let (w, h) = (depth.width(), depth.height());
     let mut t = Timer::new();
-    let cam = p.camera.unwrap_or_else(|| Intrinsics::default_for(w, h));
+    let camera = p.camera_for(w, h);
+    let cam = camera.intrinsics;
     let hm = height_map(depth, labels, &cam, &p.height).map_err(|e| Error::input(e.to_string()))?;
     let pixel_mm = p.pixel_mm.unwrap_or_else(|| median_garment_depth(depth, &hm.garment) / cam.fx);
     t.lap("height_map");
@@ -206,6 +210,7 @@ pub fn dense_features(
     t.lap("finddd");
     Ok(DenseFeatures {
         heights: hm,
+        camera,
         pixel_mm,
         window: (x0, y0, cw, ch),
         height,
@@ -269,6 +274,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
     FrameFeatures {
         width: w,
         height: h,
+        camera: d.camera,
         pixel_mm: d.pixel_mm,
         heights: d.heights,
         blocks: Blocks { si: d.si, lbp: d.lbp, tsd: tsd.histogram },

@@ -13,6 +13,7 @@ use std::path::Path;
 pub fn features_json(f: &FrameFeatures, adapter: Option<&str>) -> Value {
     let adapter = if f.backend == "gpu" { adapter } else { None };
     let plane = &f.heights.plane;
+    let (camera, camera_source) = crate::camera::camera_json(&f.camera);
     let timings: Map<String, Value> = f
         .timings_ms
         .iter()
@@ -26,6 +27,8 @@ pub fn features_json(f: &FrameFeatures, adapter: Option<&str>) -> Value {
         "garment_pixels": f.heights.garment.count(),
         "invalid_pixels": f.heights.invalid_pixels,
         "filled_pixels": f.heights.filled_garment_pixels,
+        "camera": camera,
+        "camera_source": camera_source,
         "pixel_mm": f.pixel_mm,
         "plane": {
             "normal": plane.plane.normal,

@@ -1,6 +1,6 @@
 //! `clothsort experiments`: the paper's tables on a dataset, cached and resumable.
 
-use super::{jobs, load_params, ComputeArgs};
+use super::{jobs, ComputeArgs};
 use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::error::Result;
@@ -51,7 +51,7 @@ pub struct ExperimentsArgs {
 }
 
 pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
-    let params = load_params(a.compute.params.as_deref())?;
+    let params = a.compute.params()?;
     let classifier = ClassifierSettings { c: a.c, trees: a.trees, ..ClassifierSettings::default() };
     classifier.check()?;
     let codebook = CodebookSettings {

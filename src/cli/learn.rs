@@ -1,7 +1,8 @@
 //! `eval`, `train` and `classify`: from per-frame features to categories.
 
-use super::{check_masks, load_params, ComputeArgs, FrameArgs};
+use super::{check_masks, ComputeArgs, FrameArgs, LensArgs};
 use crate::backend::Backend;
+use crate::camera::{CameraSource, CameraTally, UsedCamera};
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
 use crate::dataset::{load_frames, read_feature_table, FrameRecord};
@@ -10,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::eval::{evaluate_frames, evaluate_table, EvalReport, EvalSettings};
 use crate::fusion::{BlockSet, BspEncoding, CodebookSettings};
 use crate::io::{DepthReadOptions, Manifest};
-use crate::model::Model;
+use crate::model::{Model, PixelFootprint};
 use crate::params::CheckedParams;
 use crate::pipeline::features_of_files;
 use crate::recogniser::Recogniser;
@@ -142,7 +143,7 @@ impl LearnArgs {
 
     /// [`Self::frames`], extracting on `backend`.
     pub fn frames_on(&self, manifest_path: &Path, backend: &Backend) -> Result<Vec<FrameRecord>> {
-        let params = load_params(self.compute.params.as_deref())?;
+        let params = self.compute.params()?;
         let manifest = Manifest::read(manifest_path)?;
         let dir = manifest_path.parent().unwrap_or(Path::new("."));
         let jobs = super::jobs(self.compute.jobs)?;
@@ -263,22 +264,56 @@ pub struct ClassifyArgs {
     /// Masks, one per depth map in the same order (0 background, 1 table, 2 garment).
     #[arg(long)]
     pub mask: Vec<PathBuf>,
+    /// The camera of the depth maps (wins over the model's [camera]).
+    #[command(flatten)]
+    pub lens: LensArgs,
     #[command(flatten)]
     pub frame: FrameArgs,
 }
 
 pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
     check_masks(&a.mask, &a.depth)?;
+    let lens = a.lens.lens()?;
     let model = Model::load(&a.model)?;
-    let params = model.frame_params()?;
+    let params = model.frame_params()?.with_lens(lens);
     let read = a.frame.read.read_options();
+    let footprint = model.pixel_footprint;
     let recogniser = Recogniser::new(model, Backend::open(a.frame.backend)?)?;
-    for (i, depth) in a.depth.iter().enumerate() {
+    let mut cameras = CameraTally::default();
+    let result = a.depth.iter().enumerate().try_for_each(|(i, depth)| {
         let mask = a.mask.get(i).map(PathBuf::as_path);
-        let v = classify_one(&recogniser, &params, depth, mask, &read)?;
-        println!("{}", serde_json::to_string(&v).expect("JSON serialises"));
-    }
-    Ok(())
+        let c = classify_frame(&recogniser, &params, depth, mask, &read, depth)?;
+        println!("{}", serde_json::to_string(&c.json).expect("JSON serialises"));
+        cameras.add(&c.camera, c.width, c.height);
+        if let Some(note) = footprint.and_then(|f| footprint_note(&f, depth, &c)) {
+            eprintln!("{note}");
+        }
+        Ok(())
+    });
+    cameras.print_note();
+    result
+}
+
+/// The `note:` for a frame whose pixel footprint is more than 2x off the model's training
+/// footprint, naming the likely cause.
+fn footprint_note(model: &PixelFootprint, depth: &Path, c: &Classified) -> Option<String> {
+    let ratio = model.mismatch(c.pixel_mm)?;
+    let cause = match c.camera.source {
+        CameraSource::Default => {
+            "no camera was stated for it and the assumed lens is likely not its own: state it \
+             with --camera or --fov-deg"
+        }
+        _ => "its lens or camera distance differs from the training frames'",
+    };
+    Some(format!(
+        "note: {}: pixel footprint {:.3} mm, {ratio:.2}x the model's training footprint \
+         {:.3} mm (p10-p90 {:.3}-{:.3} mm): {cause}",
+        depth.display(),
+        c.pixel_mm,
+        model.median_mm,
+        model.p10_mm,
+        model.p90_mm
+    ))
 }
 
 /// Runs the pipeline and the model on one frame, on the recogniser's backend: its JSON line.
@@ -303,6 +338,26 @@ pub fn classify_named(
     read: &DepthReadOptions,
     shown_as: &Path,
 ) -> Result<Value> {
+    classify_frame(recogniser, params, depth, mask, read, shown_as).map(|c| c.json)
+}
+
+/// One classified frame: its JSON line and what its camera checks need.
+struct Classified {
+    json: Value,
+    camera: UsedCamera,
+    width: usize,
+    height: usize,
+    pixel_mm: f64,
+}
+
+fn classify_frame(
+    recogniser: &Recogniser,
+    params: &CheckedParams,
+    depth: &Path,
+    mask: Option<&Path>,
+    read: &DepthReadOptions,
+    shown_as: &Path,
+) -> Result<Classified> {
     let start = Instant::now();
     let (backend, model) = (recogniser.backend(), recogniser.model());
     let f = features_of_files(backend, depth, mask, read, params, false)?;
@@ -317,9 +372,16 @@ pub fn classify_named(
     timings.insert("features".into(), features_ms.into());
     timings.insert("encode_and_classify".into(), classify_ms.into());
     timings.insert("total".into(), (start.elapsed().as_secs_f64() * 1e3).into());
-    Ok(json!({
+    let json = json!({
         "depth": shown_as, "category": category, "scores": scores,
         "backend": f.backend, "adapter": if f.backend == "gpu" { backend.adapter() } else { None },
         "timings_ms": timings,
-    }))
+    });
+    Ok(Classified {
+        json,
+        camera: f.camera,
+        width: f.width,
+        height: f.height,
+        pixel_mm: f.pixel_mm,
+    })
 }

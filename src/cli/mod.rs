@@ -13,12 +13,14 @@ use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
 use std::path::{Path, PathBuf};
 
+mod camera;
 mod check_gpu;
 mod experiments;
 mod learn;
 mod serve;
 mod sort;
 mod synth;
+pub use camera::LensArgs;
 pub use check_gpu::CheckGpuArgs;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
@@ -108,6 +110,8 @@ pub struct InputArgs {
     /// TOML or JSON file overriding stage parameters (see `clothsort params`).
     #[arg(long)]
     pub params: Option<PathBuf>,
+    #[command(flatten)]
+    pub lens: LensArgs,
     /// Where the stages run: auto (GPU when an adapter exists), gpu or cpu.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
@@ -134,12 +138,21 @@ pub struct ComputeArgs {
     /// TOML or JSON file overriding stage parameters.
     #[arg(long)]
     pub params: Option<PathBuf>,
+    #[command(flatten)]
+    pub lens: LensArgs,
     /// Refuse frames with more pixels than this.
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Where feature extraction runs: auto (GPU when an adapter exists), gpu or cpu.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
+}
+
+impl ComputeArgs {
+    /// The checked stage parameters of `--params` with the lens of `--camera` / `--fov-deg`.
+    pub fn params(&self) -> Result<CheckedParams> {
+        Ok(load_params(self.params.as_deref())?.with_lens(self.lens.lens()?))
+    }
 }
 
 #[derive(Args, Debug)]
@@ -214,7 +227,7 @@ pub(crate) fn load_params(path: Option<&Path>) -> Result<CheckedParams> {
 }
 
 fn features(a: &FeaturesArgs) -> Result<()> {
-    let params = load_params(a.input.params.as_deref())?;
+    let params = load_params(a.input.params.as_deref())?.with_lens(a.input.lens.lens()?);
     let backend = Backend::open(a.input.backend)?;
     let read = a.input.read.read_options();
     let f =
@@ -222,6 +235,9 @@ fn features(a: &FeaturesArgs) -> Result<()> {
     if let Some(dir) = &a.maps {
         write_maps(&f, dir)?;
     }
+    let mut cameras = crate::camera::CameraTally::default();
+    cameras.add(&f.camera, f.width, f.height);
+    cameras.print_note();
     let v = features_json(&f, backend.adapter());
     let text = if a.pretty { serde_json::to_string_pretty(&v) } else { serde_json::to_string(&v) };
     println!("{}", text.expect("JSON values serialise"));
@@ -315,7 +331,7 @@ fn dominant_classes(si: &[f32]) -> String {
 }
 
 fn extract_command(a: &ExtractArgs) -> Result<()> {
-    let params = load_params(a.compute.params.as_deref())?;
+    let params = a.compute.params()?;
     let manifest = Manifest::read(&a.manifest)?;
     let dir = a.manifest.parent().unwrap_or(Path::new("."));
     let jobs = jobs(a.compute.jobs)?;
@@ -327,6 +343,7 @@ fn extract_command(a: &ExtractArgs) -> Result<()> {
         max_pixels: a.compute.max_pixels,
     };
     let s = extract(&manifest, dir, &params, &opts)?;
+    s.cameras.print_note();
     let rate = if s.seconds > 0.0 { s.computed as f64 / s.seconds } else { 0.0 };
     println!("shard {}/{}: {} frames", a.shard.index, a.shard.count, s.in_shard);
     println!("  already done  {:>7}", s.already_done);

@@ -1,7 +1,8 @@
 //! `sort-scene` and `sort-sim`: the sorting perception on one frame, and its simulation.
 
-use super::FrameArgs;
+use super::{FrameArgs, LensArgs};
 use crate::backend::{Backend, BackendChoice};
+use crate::camera::{intrinsics_valid, CameraSource, CameraTally, UsedCamera};
 use crate::error::{Error, Result};
 use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::model::Model;
@@ -22,25 +23,51 @@ pub enum CameraSensor {
     Xtion,
 }
 
-/// Pinhole intrinsics of the depth camera, for the grasps' camera coordinates.
+/// Pinhole intrinsics of the depth camera, for the features and the grasps' camera
+/// coordinates: --camera or --fov-deg, or any of --fx --fy --cx --cy (the rest from the
+/// model's [camera] or the sensor's defaults), over the model's [camera], over --sensor's.
 #[derive(Args, Debug, Clone)]
 pub struct CameraArgs {
-    /// Which defaults the intrinsics take (the model's own camera, when it has one, wins).
+    /// Which defaults the intrinsics take when nothing states them (then with a note).
     #[arg(long, value_enum, default_value_t = CameraSensor::Stereo)]
     pub sensor: CameraSensor,
-    #[arg(long)]
+    #[command(flatten)]
+    pub lens: LensArgs,
+    #[arg(long, conflicts_with_all = ["camera", "fov_deg"])]
     pub fx: Option<f64>,
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["camera", "fov_deg"])]
     pub fy: Option<f64>,
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["camera", "fov_deg"])]
     pub cx: Option<f64>,
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["camera", "fov_deg"])]
     pub cy: Option<f64>,
 }
 
 impl CameraArgs {
-    /// The intrinsics for a `w x h` frame: the flags given, the rest from `base` (the model's
-    /// camera) or the sensor's defaults.
+    /// The camera of a `w x h` frame, with `base` the model's [camera]: see the type.
+    pub fn resolve(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<UsedCamera> {
+        let stated = [self.fx, self.fy, self.cx, self.cy].iter().any(Option::is_some);
+        if let Some(lens) = self.lens.lens()? {
+            if stated {
+                return Err(Error::parameter(
+                    "--fx --fy --cx --cy cannot go with --camera or --fov-deg",
+                ));
+            }
+            return Ok(UsedCamera {
+                intrinsics: lens.intrinsics(w, h),
+                source: CameraSource::Flag,
+            });
+        }
+        let source = match (stated, base) {
+            (true, _) => CameraSource::Flag,
+            (false, Some(_)) => CameraSource::Params,
+            (false, None) => CameraSource::Default,
+        };
+        Ok(UsedCamera { intrinsics: self.intrinsics(w, h, base)?, source })
+    }
+
+    /// The intrinsics for a `w x h` frame from --fx ... --cy: the flags given, the rest from
+    /// `base` (the model's camera) or the sensor's defaults.
     pub fn intrinsics(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<Intrinsics> {
         let default = base.unwrap_or_else(|| match self.sensor {
             CameraSensor::Stereo => Intrinsics::default_for(w, h),
@@ -55,8 +82,7 @@ impl CameraArgs {
             cx: self.cx.unwrap_or(default.cx),
             cy: self.cy.unwrap_or(default.cy),
         };
-        let ok = |v: f64| v.is_finite();
-        if !(ok(cam.cx) && ok(cam.cy) && cam.fx.is_finite() && cam.fx > 0.0 && cam.fy > 0.0) {
+        if !intrinsics_valid(&cam) {
             return Err(Error::parameter(format!(
                 "camera intrinsics fx {} fy {} cx {} cy {}: focal lengths must be finite and \
                  > 0, the principal point finite",
@@ -151,6 +177,10 @@ pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
         &read,
         &a.depth,
     )?;
+    let (w, h) = (depth.width(), depth.height());
+    let mut cameras = CameraTally::default();
+    cameras.add(&a.camera.resolve(w, h, recogniser.model().feature_params.camera)?, w, h);
+    cameras.print_note();
     if let Some(path) = &a.viz {
         crate::sorting::viz::write_scene_png(path, &depth, &result)?;
     }
@@ -181,7 +211,7 @@ pub fn sort_scene_file(
         None => None,
     };
     let mut feature_params = recogniser.model().feature_params.clone();
-    feature_params.camera = Some(camera.intrinsics(w, h, feature_params.camera)?);
+    feature_params.camera = Some(camera.resolve(w, h, feature_params.camera)?.intrinsics);
     let params = feature_params.check()?.with_finddd(recogniser.model().uses_finddd());
     let input = SceneInput { depth: &depth, table_area: area.as_ref() };
     let result = sort_scene(recogniser, &params, sort, &input).map_err(|e| e.in_file(shown_as))?;

@@ -22,7 +22,6 @@ use crate::pipeline::{
 use kernels_ref::bspline_surface::{SurfaceMaps, SurfaceParams};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map_from_plane, table_plane};
-use kernels_ref::plane::Intrinsics;
 use kernels_ref::tsd::tsd_histogram;
 
 /// Runs every per-frame stage of [`crate::pipeline::extract_features`] on `engine`; the
@@ -38,7 +37,8 @@ pub fn extract_features(
     check_frame(depth, labels)?;
     let (w, h) = (depth.width(), depth.height());
     let mut t = Timer::new();
-    let cam = p.camera.unwrap_or_else(|| Intrinsics::default_for(w, h));
+    let camera = p.camera_for(w, h);
+    let cam = camera.intrinsics;
     let no_height = |e: kernels_ref::height_map::HeightMapError| Error::input(e.to_string());
     let plane = table_plane(depth, labels, &cam, &p.height).map_err(no_height)?;
     let depth_on_device = engine.upload(depth.data())?;
@@ -154,6 +154,7 @@ pub fn extract_features(
     Ok(FrameFeatures {
         width: w,
         height: h,
+        camera,
         pixel_mm,
         heights: hm,
         blocks: Blocks { si, lbp, tsd: tsd.histogram },

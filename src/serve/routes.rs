@@ -3,7 +3,7 @@
 //! - `POST /v1/classify[?depth_scale=MM][&deadline_ms=D]`: one frame (raw body, or
 //!   multipart `depth` + `mask`) → `classify`'s JSON line plus `queue_ms`, `compute_ms`.
 //!   `deadline_ms` can only shorten the server's `--deadline-ms`.
-//! - `POST /v1/sort-scene[?depth_scale=MM][&sensor=stereo|xtion][&fx=&fy=&cx=&cy=]
+//! - `POST /v1/sort-scene[?depth_scale=MM][&sensor=stereo|xtion][&fx=&fy=&cx=&cy=|&fov_deg=]
 //!   [&deadline_ms=D]`: one pile frame (raw body, or multipart `depth` + `mask`, the mask
 //!   being the table's area) → `sort-scene --json`'s object plus `queue_ms`, `compute_ms`.
 //! - `GET /v1/health`: model, backend, workers, queue, uptime.
@@ -15,7 +15,7 @@ use super::metrics::Endpoint;
 use super::queue::Refused;
 use super::state::AppState;
 use super::upload::{read_upload, Upload};
-use crate::cli::{CameraArgs, CameraSensor};
+use crate::cli::{CameraArgs, CameraSensor, LensArgs};
 use axum::extract::{DefaultBodyLimit, Query, Request, State};
 use axum::http::{header, StatusCode};
 use axum::middleware::{self, Next};
@@ -68,6 +68,7 @@ struct SortSceneQuery {
     depth_scale: Option<f32>,
     deadline_ms: Option<u64>,
     sensor: Option<CameraSensor>,
+    fov_deg: Option<f64>,
     fx: Option<f64>,
     fy: Option<f64>,
     cx: Option<f64>,
@@ -86,6 +87,7 @@ async fn sort_scene(State(state): State<Arc<AppState>>, req: Request) -> Respons
     let answer = queued(&state, req, |q: SortSceneQuery, upload| {
         let camera = CameraArgs {
             sensor: q.sensor.unwrap_or(CameraSensor::Stereo),
+            lens: LensArgs { camera: None, fov_deg: q.fov_deg },
             fx: q.fx,
             fy: q.fy,
             cx: q.cx,
