@@ -218,10 +218,10 @@ mod tests {
 
     #[test]
     fn fov_gives_each_frame_size_its_focal_length() {
-        // tan(29 deg) = 0.554309..., so the 58 degree lens has fx = 320 / 0.554309 = 577.29.
+        // tan(29 deg) = 0.5543091, so the 58 degree lens has fx = 320 / 0.5543091 = 577.2953.
         let lens = Lens::FovDeg(58.0);
         let vga = lens.intrinsics(640, 480);
-        assert!((vga.fx - 577.2904).abs() < 1e-3, "{}", vga.fx);
+        assert!((vga.fx - 577.2953).abs() < 1e-4, "{}", vga.fx);
         assert_eq!(vga, Intrinsics::default_for(640, 480));
         let qvga = lens.intrinsics(320, 240);
         assert!((qvga.fx - vga.fx / 2.0).abs() < 1e-9);

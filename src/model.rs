@@ -188,3 +188,74 @@ impl Model {
         ciborium::from_reader(payload).map_err(|e| bad(format!("damaged model payload ({e})")))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two categories of two frames each, the S and T blocks only (no codebook to learn).
+    fn frames() -> Vec<FrameRecord> {
+        let frame = |k: usize| FrameRecord {
+            item: format!("item-{k}"),
+            category: if k < 2 { "towel".into() } else { "jeans".into() },
+            sensor: "stereo".into(),
+            si: (0..9).map(|i| ((i + 3 * k) % 5) as f32).collect(),
+            lbp: vec![0.0; 174],
+            tsd: (0..100).map(|i| ((i * (k + 1)) % 7) as f32).collect(),
+            bsp: Vec::new(),
+            finddd: Vec::new(),
+            pixel_mm: [2.0, 1.0, 4.0, 3.0][k],
+        };
+        (0..4).map(frame).collect()
+    }
+
+    fn model() -> Model {
+        let blocks: BlockSet = "S,T".parse().unwrap();
+        let settings = ClassifierSettings::default();
+        Model::train(&frames(), Default::default(), &blocks, &Default::default(), &settings, 0)
+            .unwrap()
+    }
+
+    #[test]
+    fn training_stores_the_pixel_footprint() {
+        // Sorted 1, 2, 3, 4: ranks round(0.5 * 3) = 2, round(0.1 * 3) = 0, round(0.9 * 3) = 3.
+        let f = model().pixel_footprint.unwrap();
+        assert_eq!((f.median_mm, f.p10_mm, f.p90_mm), (3.0, 1.0, 4.0));
+    }
+
+    #[test]
+    fn a_model_file_from_before_the_footprint_still_loads() {
+        let dir = tempfile::tempdir().unwrap();
+        let (new, old) = (dir.path().join("new.model"), dir.path().join("old.model"));
+        let m = model();
+        m.save(&new).unwrap();
+        let loaded = Model::load(&new).unwrap();
+        assert_eq!(loaded.pixel_footprint, m.pixel_footprint);
+        let text = std::fs::read(&new).unwrap();
+        let header = String::from_utf8_lossy(text.split(|&b| b == b'\n').nth(1).unwrap());
+        assert!(header.contains("\"pixel_footprint\":{\"median_mm\":3.0"), "{header}");
+
+        // The same model written as the previous clothsort did: no field in payload or header.
+        let before = Model { pixel_footprint: None, ..m.clone() };
+        let mut payload = Vec::new();
+        ciborium::into_writer(&before, &mut payload).unwrap();
+        let header = Header {
+            version: MODEL_VERSION,
+            payload_bytes: payload.len() as u64,
+            payload_crc32: crc32fast::hash(&payload),
+            labels: m.labels.clone(),
+            blocks: m.encoder.blocks.name(),
+            classifier: m.settings.kind.name().to_string(),
+            pixel_footprint: None,
+        };
+        let header = serde_json::to_string(&header).unwrap();
+        assert!(!header.contains("pixel_footprint"));
+        let mut bytes = format!("{MAGIC}\n{header}\n").into_bytes();
+        bytes.extend_from_slice(&payload);
+        std::fs::write(&old, &bytes).unwrap();
+        let loaded = Model::load(&old).unwrap();
+        assert_eq!(loaded.pixel_footprint, None);
+        let f = &frames()[3];
+        assert_eq!(loaded.classify(f).unwrap(), m.classify(f).unwrap());
+    }
+}

@@ -300,10 +300,17 @@ fn footprint_note(model: &PixelFootprint, depth: &Path, c: &Classified) -> Optio
     let ratio = model.mismatch(c.pixel_mm)?;
     let cause = match c.camera.source {
         CameraSource::Default => {
-            "no camera was stated for it and the assumed lens is likely not its own: state it \
+            "no camera was stated for it, and the assumed lens is likely not its own: state it \
              with --camera or --fov-deg"
         }
-        _ => "its lens or camera distance differs from the training frames'",
+        CameraSource::Flag => {
+            "the lens --camera / --fov-deg states, or the camera distance, differs from the \
+             training frames'"
+        }
+        CameraSource::Params | CameraSource::Manifest => {
+            "its lens or camera distance differs from the training frames': state its camera \
+             with --camera or --fov-deg"
+        }
     };
     Some(format!(
         "note: {}: pixel footprint {:.3} mm, {ratio:.2}x the model's training footprint \

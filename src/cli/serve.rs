@@ -1,6 +1,6 @@
 //! `clothsort serve`: the command-line face of [`crate::serve`].
 
-use super::SortParamArgs;
+use super::{LensArgs, SortParamArgs};
 use crate::backend::BackendChoice;
 use crate::error::{Error, Result};
 use crate::io::DEFAULT_MAX_PIXELS;
@@ -35,6 +35,9 @@ pub struct ServeArgs {
     /// Refuse frames with more pixels than this (413).
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// The camera of uploaded frames (a sort-scene request's own fx..cy or fov_deg win).
+    #[command(flatten)]
+    pub lens: LensArgs,
     /// `/v1/sort-scene`'s parameters, as `sort-scene` takes them.
     #[command(flatten)]
     pub sort: SortParamArgs,
@@ -65,5 +68,6 @@ pub fn serve_command(a: &ServeArgs) -> Result<()> {
         sort: a.sort.params()?,
         warm_up: !a.no_warm_up,
         check_gpu: a.check_gpu,
+        lens: a.lens.clone(),
     })
 }

@@ -346,3 +346,40 @@ pub fn sort_sim_command(a: &SortSimArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(sensor: CameraSensor) -> CameraArgs {
+        CameraArgs { sensor, lens: LensArgs::default(), fx: None, fy: None, cx: None, cy: None }
+    }
+
+    #[test]
+    fn sort_scene_resolves_cameras_like_the_other_commands() {
+        let model = Intrinsics { fx: 400.0, fy: 400.0, cx: 300.0, cy: 200.0 };
+        // Nothing stated: the sensor's defaults, reported as assumed.
+        let d = args(CameraSensor::Xtion).resolve(320, 240, None).unwrap();
+        assert_eq!(d.source, CameraSource::Default);
+        assert_eq!((d.intrinsics.fx, d.intrinsics.cx), (570.3 / 2.0, 159.5));
+        let d = args(CameraSensor::Stereo).resolve(320, 240, None).unwrap();
+        assert_eq!(d.intrinsics, Intrinsics::default_for(320, 240));
+        // The model's [camera], then any of --fx .. --cy over it, then the shared flags.
+        assert_eq!(args(CameraSensor::Stereo).resolve(320, 240, Some(model)).unwrap().source, {
+            CameraSource::Params
+        });
+        let fx = CameraArgs { fx: Some(500.0), ..args(CameraSensor::Stereo) };
+        let c = fx.resolve(320, 240, Some(model)).unwrap();
+        assert_eq!(
+            (c.source, c.intrinsics.fx, c.intrinsics.cx),
+            (CameraSource::Flag, 500.0, 300.0)
+        );
+        let fov = LensArgs { camera: None, fov_deg: Some(90.0) };
+        let c = CameraArgs { lens: fov.clone(), ..args(CameraSensor::Xtion) };
+        let c = c.resolve(320, 240, Some(model)).unwrap();
+        assert_eq!(c.source, CameraSource::Flag);
+        assert!((c.intrinsics.fx - 160.0).abs() < 1e-9, "{}", c.intrinsics.fx);
+        // Both kinds at once (serve's query can ask for it) are refused.
+        assert!(CameraArgs { lens: fov, ..fx }.resolve(320, 240, None).is_err());
+    }
+}

@@ -85,9 +85,14 @@ async fn classify(State(state): State<Arc<AppState>>, req: Request) -> Response 
 
 async fn sort_scene(State(state): State<Arc<AppState>>, req: Request) -> Response {
     let answer = queued(&state, req, |q: SortSceneQuery, upload| {
+        let stated = q.fov_deg.is_some() || [q.fx, q.fy, q.cx, q.cy].iter().any(Option::is_some);
+        let lens = match stated {
+            true => LensArgs { camera: None, fov_deg: q.fov_deg },
+            false => state.lens.clone(),
+        };
         let camera = CameraArgs {
             sensor: q.sensor.unwrap_or(CameraSensor::Stereo),
-            lens: LensArgs { camera: None, fov_deg: q.fov_deg },
+            lens,
             fx: q.fx,
             fy: q.fy,
             cx: q.cx,

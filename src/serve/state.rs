@@ -5,6 +5,7 @@ use super::metrics::Metrics;
 use super::queue::JobQueue;
 use super::warm_up::warm_up;
 use crate::backend::{Backend, BackendChoice};
+use crate::cli::LensArgs;
 use crate::error::{Error, Result};
 use crate::model::{Model, MODEL_VERSION};
 use crate::recogniser::Recogniser;
@@ -37,6 +38,8 @@ pub struct ServeConfig {
     /// With the warm-up on a GPU backend, compare the GPU's frame with the CPU's and refuse
     /// to start when they disagree.
     pub check_gpu: bool,
+    /// `--camera` / `--fov-deg`: the lens of frames whose request states none.
+    pub lens: LensArgs,
 }
 
 impl ServeConfig {
@@ -54,6 +57,7 @@ impl ServeConfig {
                 return Err(Error::parameter(format!("{flag} must be at least 1")));
             }
         }
+        self.lens.lens()?;
         Ok(())
     }
 }
@@ -66,6 +70,8 @@ pub struct AppState {
     pub started: Instant,
     pub deadline: Duration,
     pub max_body_bytes: usize,
+    /// The server's `--camera` / `--fov-deg`, for sort-scene requests that state no camera.
+    pub lens: LensArgs,
     /// `GET /v1/health` without `uptime_s` and the live queue numbers.
     pub health: Value,
 }
@@ -75,7 +81,7 @@ impl AppState {
     /// workers.
     pub fn start(config: &ServeConfig) -> Result<AppState> {
         let model = Model::load(&config.model)?;
-        let params = model.frame_params()?;
+        let params = model.frame_params()?.with_lens(config.lens.lens()?);
         let backend = Backend::open(config.backend)?;
         // One device queue: a second GPU worker would only wait on the first.
         let workers = match backend.engine() {
@@ -119,6 +125,7 @@ impl AppState {
             started: Instant::now(),
             deadline: config.deadline,
             max_body_bytes: config.max_body_bytes,
+            lens: config.lens.clone(),
             health,
         })
     }
