@@ -23,6 +23,7 @@ pub mod plot;
 pub mod progress;
 pub mod recogniser;
 pub mod report;
+pub mod robustness;
 pub mod scaler;
 pub mod serve;
 pub mod sorting;

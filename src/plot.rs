@@ -1,14 +1,18 @@
 //! PNG charts drawn without a font or plotting crate: a built-in bitmap font
 //! ([`draw_text`], [`text_width`]) and line charts with error bars ([`line_chart_rgb`],
-//! [`write_line_chart`]), e.g. accuracy against codebook size.
+//! [`write_line_chart`]), e.g. accuracy against codebook size, and heat maps of a matrix
+//! ([`heat_map_rgb`], [`write_heat_map`]).
 
 mod axis;
 pub(crate) mod canvas;
 mod font;
+mod heat;
 
 pub use font::{
     draw_text, draw_text_up, glyph, text_height, text_width, ADVANCE, GLYPH_HEIGHT, GLYPH_WIDTH,
 };
+
+pub use heat::{heat_map_rgb, write_heat_map, HeatMap};
 
 use crate::error::{Error, Result};
 use axis::{nice_ticks, sig_label, span, tick_label, Axis};

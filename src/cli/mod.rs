@@ -16,12 +16,14 @@ use std::path::{Path, PathBuf};
 mod check_gpu;
 mod experiments;
 mod learn;
+mod robustness;
 mod serve;
 mod sort;
 mod synth;
 pub use check_gpu::CheckGpuArgs;
 pub use experiments::ExperimentsArgs;
 pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use robustness::RobustnessArgs;
 pub use serve::ServeArgs;
 pub use sort::{
     scene_json, sort_scene_file, CameraArgs, CameraSensor, SortParamArgs, SortSceneArgs,
@@ -54,6 +56,9 @@ pub enum Command {
     Classify(ClassifyArgs),
     /// The paper's comparisons (Tables I-III, codebook-size curve) on a dataset, into a report.
     Experiments(ExperimentsArgs),
+    /// Train-condition x test-condition accuracy matrices (conditions: the manifest's
+    /// `sensor` column) for L-S-T-B and its blocks, into a report with heat maps.
+    Robustness(RobustnessArgs),
     /// Generates a synthetic dataset of crumpled garments (depth, masks, manifest.csv), or
     /// piles of garments for the sorting task (--scene pile).
     Synth(SynthArgs),
@@ -183,6 +188,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
         Command::Experiments(a) => experiments::experiments_command(&a),
+        Command::Robustness(a) => robustness::robustness_command(&a),
         Command::SortScene(a) => sort::sort_scene_command(&a),
         Command::SortSim(a) => sort::sort_sim_command(&a),
         Command::Serve(a) => serve::serve_command(&a),

@@ -53,8 +53,8 @@ pub fn label_indices<'a>(names: impl Iterator<Item = &'a str>) -> (Vec<String>, 
 }
 
 /// Seed of repeat `r`'s folds (`k = None`) and of split `(r, k)` (codebook, forest): distinct
-/// streams for distinct arguments.
-fn split_seed(seed: u64, r: usize, k: Option<usize>) -> u64 {
+/// streams for distinct arguments. Public so that a split can be recomputed on its own.
+pub fn split_seed(seed: u64, r: usize, k: Option<usize>) -> u64 {
     let mix = |mut z: u64| {
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -136,8 +136,9 @@ fn check_repeats(s: &EvalSettings) -> Result<()> {
     Ok(())
 }
 
-/// Trains `classifier` on one split's training rows and predicts its test rows.
-fn run_split(
+/// Trains `classifier` on one split's training rows and predicts its test rows (`robustness`
+/// runs its classifiers through here too, so that every evaluation learns the same way).
+pub(crate) fn run_split(
     classifier: &ClassifierSettings,
     seed: u64,
     (x_train, train): (&Samples, &[usize]),

@@ -2,8 +2,7 @@
 //! matrix (rows = true class), as text, JSON and a PNG heat map.
 
 use crate::error::Result;
-use crate::io::write_png_rgb8;
-use crate::plot::{draw_text, text_width, GLYPH_HEIGHT};
+use crate::plot::{write_heat_map, HeatMap};
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -132,10 +131,6 @@ impl EvalReport {
     /// percentage written in each cell, rows = true class in label order, with the class
     /// names on both axes and the accuracy in the title.
     pub fn write_plot(&self, path: &Path) -> Result<()> {
-        let (n, cell, scale) = (self.labels.len(), 48, 2);
-        let name_width = self.labels.iter().map(|l| text_width(l, scale)).max().unwrap_or(0);
-        let line = GLYPH_HEIGHT * scale + 6;
-        let (left, top) = (name_width + 16, 6 + 3 * line + 4);
         let (mean, std) = self.accuracy();
         let title = format!(
             "{} + {}: {:.1} +- {:.1} %",
@@ -144,40 +139,29 @@ impl EvalReport {
             100.0 * mean,
             100.0 * std
         );
-        let width = (left + n * cell + 8).max(text_width(&title, scale) + 16);
-        let height = top + n * cell + GLYPH_HEIGHT * scale + 16;
-        let mut rgb = vec![255u8; width * height * 3];
-        let black = [0, 0, 0];
-        draw_text(&mut rgb, width, 8, 6, &title, scale, black);
-        draw_text(&mut rgb, width, left, 6 + line + 4, "predicted", scale, black);
-        for (i, label) in self.labels.iter().enumerate() {
-            let y = top + i * cell + (cell - GLYPH_HEIGHT * scale) / 2;
-            draw_text(&mut rgb, width, left - 8 - text_width(label, scale), y, label, scale, black);
+        let shares: Vec<Vec<f64>> = self
+            .confusion
+            .iter()
+            .map(|row| {
+                let total = row.iter().sum::<u64>().max(1) as f64;
+                row.iter().map(|&v| v as f64 / total).collect()
+            })
+            .collect();
+        let cells = shares
+            .iter()
+            .map(|row| row.iter().map(|s| format!("{}", (100.0 * s).round() as u32)).collect())
+            .collect();
+        let map = HeatMap {
+            title,
+            col_caption: "predicted".into(),
+            footer: "rows: true class".into(),
+            row_names: self.labels.clone(),
             // Column names: their first three letters, the full names are on the rows.
-            let short: String = label.chars().take(3).collect();
-            let x = left + i * cell + cell.saturating_sub(text_width(&short, scale)) / 2;
-            draw_text(&mut rgb, width, x, 6 + 2 * line + 4, &short, scale, black);
-        }
-        draw_text(&mut rgb, width, 8, top + n * cell + 8, "rows: true class", scale, black);
-        for (i, row) in self.confusion.iter().enumerate() {
-            let total = row.iter().sum::<u64>().max(1) as f64;
-            for (j, &v) in row.iter().enumerate() {
-                let share = v as f64 / total;
-                let colour = heat(share);
-                let (x0, y0) = (left + j * cell, top + i * cell);
-                for y in y0..y0 + cell - 1 {
-                    rgb[(y * width + x0) * 3..(y * width + x0 + cell - 1) * 3]
-                        .chunks_exact_mut(3)
-                        .for_each(|px| px.copy_from_slice(&colour));
-                }
-                let ink = if share > 0.5 { [255, 255, 255] } else { black };
-                let text = format!("{}", (100.0 * share).round() as u32);
-                let x = x0 + (cell - 1).saturating_sub(text_width(&text, scale)) / 2;
-                let y = y0 + (cell - 1).saturating_sub((GLYPH_HEIGHT - 1) * scale) / 2;
-                draw_text(&mut rgb, width, x, y, &text, scale, ink);
-            }
-        }
-        write_png_rgb8(path, width, height, &rgb)
+            col_names: self.labels.iter().map(|l| l.chars().take(3).collect()).collect(),
+            shares,
+            cells,
+        };
+        write_heat_map(&map, path)
     }
 }
 
@@ -186,10 +170,4 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let mean = v.iter().sum::<f64>() / n;
     let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
     (mean, var.sqrt())
-}
-
-fn heat(share: f64) -> [u8; 3] {
-    let t = share.clamp(0.0, 1.0);
-    let lerp = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
-    [lerp(255.0, 8.0), lerp(255.0, 48.0), lerp(255.0, 140.0)]
 }
