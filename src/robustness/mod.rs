@@ -82,6 +82,9 @@ impl RobustnessSettings {
                 return Err(Error::parameter(format!("--conditions: `{c}` given twice")));
             }
         }
+        if self.conditions.len() == 1 {
+            return Err(Error::parameter("--conditions needs at least 2 conditions"));
+        }
         if self.folds < 2 {
             return Err(Error::parameter(format!("--folds {} must be at least 2", self.folds)));
         }
@@ -254,8 +257,8 @@ fn chosen_conditions(frames: &[FrameRecord], wanted: &[String]) -> Result<Vec<St
     let chosen = if wanted.is_empty() { present } else { wanted.to_vec() };
     if chosen.len() < 2 {
         return Err(Error::input(format!(
-            "a robustness matrix needs at least 2 conditions (the manifest's sensor column), \
-             got {}",
+            "a robustness matrix needs at least 2 conditions in the manifest's sensor column, \
+             it has only {}",
             chosen.join(", ")
         )));
     }
