@@ -24,6 +24,7 @@ pub mod plot;
 pub mod progress;
 pub mod recogniser;
 pub mod report;
+pub mod robustness;
 pub mod scaler;
 pub mod serve;
 pub mod sorting;
