@@ -98,11 +98,15 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
     let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
     let v: Value = serde_json::from_str(&text)
         .map_err(|e| Error::decoding(&json_path, format!("bad JSON: {e}")))?;
-    let block = |name: &str, len: usize| -> Result<Vec<f32>> {
+    // `len` values, or (`len` = 0) any positive multiple of `multiple_of`: the LBP block has
+    // 58 values per pyramid level, and `lbp.levels` is a parameter.
+    let block = |name: &str, len: usize, multiple_of: usize| -> Result<Vec<f32>> {
+        let fits = |n: usize| if len > 0 { n == len } else { n > 0 && n % multiple_of == 0 };
+        let what = if len > 0 { format!("{len}-value") } else { format!("{multiple_of}k-value") };
         let values = v["blocks"][name]
             .as_array()
-            .filter(|a| a.len() == len)
-            .ok_or_else(|| Error::decoding(&json_path, format!("no {len}-value block `{name}`")))?;
+            .filter(|a| fits(a.len()))
+            .ok_or_else(|| Error::decoding(&json_path, format!("no {what} block `{name}`")))?;
         values
             .iter()
             .map(|x| x.as_f64().map(|x| x as f32))
@@ -116,9 +120,9 @@ pub fn read_record(frames: &Path, key: &str) -> Result<FrameRecord> {
     Ok(FrameRecord {
         item: text_field("item"),
         category: text_field("category"),
-        si: block("si", kernels_ref::shape_index::SI_CLASSES)?,
-        lbp: block("lbp", 174)?,
-        tsd: block("tsd", 100)?,
+        si: block("si", kernels_ref::shape_index::SI_CLASSES, 1)?,
+        lbp: block("lbp", 0, kernels_ref::lbp::LBP_BINS)?,
+        tsd: block("tsd", 100, 1)?,
         sensor: text_field("sensor"),
         bsp,
         finddd,
