@@ -43,6 +43,29 @@ fn gpu_and_cpu_agree_on_the_ctu_frames() {
 }
 
 #[test]
+fn gpu_frame_honours_the_lbp_tolerance_and_first_level() {
+    let Some(gpu) = common::gpu_or_skip() else { return };
+    let mut p = clothsort::params::FeatureParams::default();
+    p.lbp.tolerance_mm = 0.3;
+    p.lbp.first_level = 1;
+    let params = p.check().unwrap();
+    let read = DepthReadOptions::default();
+    let run = |backend: &Backend| {
+        features_of_files(backend, &frame("cloD01158"), None, &read, &params, false).unwrap()
+    };
+    let (g, c) = (run(&gpu), run(&Backend::cpu()));
+    // Each backend codes its own height map, equal within check-gpu's tolerance: the LBP
+    // block within check-gpu's limit.
+    let d = l1_distance(&g.blocks.lbp, &c.blocks.lbp);
+    // The parameters reached both frames: far from the default descriptor.
+    let default = features(&Backend::cpu(), "cloD01158", false).blocks.lbp;
+    let moved = l1_distance(&c.blocks.lbp, &default);
+    println!("LBP t 0.3 mm from level 1: GPU-CPU L1 {d:e}, from the default {moved:.3}");
+    assert!(d <= 3.0 * DENSE_BLOCK_L1, "LBP block L1 {d}");
+    assert!(moved > 100.0 * DENSE_BLOCK_L1, "tolerance and first level change nothing: {moved}");
+}
+
+#[test]
 fn check_gpu_command_passes_on_this_adapter() {
     let Some(_) = common::gpu_or_skip() else { return };
     // A tiny model, so that the classification side is compared too (LLC and SVM kernel).
