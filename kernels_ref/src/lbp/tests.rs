@@ -257,8 +257,9 @@ fn tolerance_is_one_f32_addition_then_the_comparison() {
     //               above 0.1f32, so `n - c > t` (in f32 or f64) would set the bit: the rule is
     //               the addition, which the GPU computes the same way.
     let rows = [[0., 0., 0.], [0., 1.0, 1.1], [0., 0., 0.]];
-    assert_eq!(1.0f32 + 0.1f32, 1.1f32);
-    assert!(1.1f32 - 1.0f32 > 0.1f32);
+    let (centre, east, t) = (rows[1][1], rows[1][2], 0.1f32);
+    assert_eq!(centre + t, east);
+    assert!(east - centre > t && (east as f64 - centre as f64) > t as f64);
     assert_eq!(code_and_bin_at(rows, 0.1), (0x00, 56));
     // Just above: the next f32 after 1.1 sets the bit.
     let above = f32::from_bits(1.1f32.to_bits() + 1);
