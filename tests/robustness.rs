@@ -25,6 +25,8 @@ const SEED: u64 = 1;
 
 /// 3 categories x 3 items x 2 configurations, each rendered by both sensors, at 320x240.
 fn dataset(dir: &Path) -> PathBuf {
+    // Any other generator setting keeps its default.
+    #[allow(clippy::needless_update)]
     let p = SynthParams {
         categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
         items_per_class: 3,

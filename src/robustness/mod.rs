@@ -11,6 +11,10 @@
 //! codebook, fits one classifier per block set and tests every condition with it. Features
 //! are cached in `OUT/features` (an `extract` folder, shared in format with `experiments`),
 //! finished tasks in `OUT/cells/`.
+//!
+//! Every classifier is fitted through [`crate::eval::run_split`] with the settings' own
+//! [`ClassifierSettings`], as `eval` and `experiments` fit theirs: model selection added
+//! there (or to the settings) applies here too.
 
 mod cache;
 mod report;
@@ -22,6 +26,7 @@ use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::classifier::Samples;
 use crate::dataset::{load_frames, FrameRecord};
+use crate::encoding::CheckedLlcParams;
 use crate::error::{Error, Result};
 use crate::eval::{label_indices, run_split, split_seed, EvalReport, SharedFolds};
 use crate::fusion::{
@@ -182,8 +187,8 @@ pub fn run_robustness(
     let mut tasks = Vec::new();
     for r in 0..s.repeats {
         for k in 0..s.folds {
-            for train in 0..conditions.len() {
-                let path = cache::task_path(&cells, r, k, &conditions[train]);
+            for (train, condition) in conditions.iter().enumerate() {
+                let path = cache::task_path(&cells, r, k, condition);
                 let held = cache::load_task(&path)?
                     .filter(|t| t.labels == labels && t.folds_fingerprint == folds.fingerprint(r));
                 tasks.push(Task { repeat: r, fold: k, train, path, held });
@@ -319,24 +324,15 @@ impl Context<'_> {
             training.iter().chain(split.test.iter().flatten()).copied().collect();
         let wants = |b: Block| blocks.iter().any(|set| set.contains(b));
         let c = &s.codebook;
+        let llc = c.llc.clone().check()?;
+        let code = |d, atoms, sample, encoding| {
+            self.codes(training, &encoded, (d, atoms, sample, encoding), &llc, seed)
+        };
         let bsp = wants(Block::Bsp)
-            .then(|| {
-                self.codes(
-                    training,
-                    &encoded,
-                    Descriptor::Bsp,
-                    (c.atoms, c.sample),
-                    c.encoding,
-                    s,
-                    seed,
-                )
-            })
+            .then(|| code(Descriptor::Bsp, c.atoms, c.sample, c.encoding))
             .transpose()?;
         let finddd = wants(Block::Finddd)
-            .then(|| {
-                let size = (c.finddd_atoms, c.finddd_sample);
-                self.codes(training, &encoded, Descriptor::Finddd, size, BspEncoding::Bof, s, seed)
-            })
+            .then(|| code(Descriptor::Finddd, c.finddd_atoms, c.finddd_sample, BspEncoding::Bof))
             .transpose()?;
         let fits: Vec<(String, usize, Vec<usize>)> = blocks
             .par_iter()
@@ -377,23 +373,20 @@ impl Context<'_> {
         Ok(())
     }
 
-    /// Every `encoded` frame's code of `d`, from a codebook of `(atoms, sample)` learned on the
-    /// `training` frames with `seed` (as `eval` learns a split's codebook).
-    #[allow(clippy::too_many_arguments)]
+    /// Every `encoded` frame's code of descriptor `d`, from a codebook of `atoms` atoms
+    /// learned on (at most `sample` descriptors of) the `training` frames with `seed`, as
+    /// `eval` learns a split's codebook.
     fn codes(
         &self,
         training: &[usize],
         encoded: &[usize],
-        d: Descriptor,
-        (atoms, sample): (usize, usize),
-        encoding: BspEncoding,
-        s: &RobustnessSettings,
+        (d, atoms, sample, encoding): (Descriptor, usize, usize, BspEncoding),
+        llc: &CheckedLlcParams,
         seed: u64,
     ) -> Result<Vec<Vec<f32>>> {
         let frames: Vec<&FrameRecord> = training.iter().map(|&f| &self.frames[f]).collect();
         let book = fit_descriptor_codebook(&frames, d, atoms, sample, seed)?;
-        let llc = s.codebook.llc.clone().check()?;
-        encoded.par_iter().map(|&f| local_code(&book, d, encoding, &llc, &self.frames[f])).collect()
+        encoded.par_iter().map(|&f| local_code(&book, d, encoding, llc, &self.frames[f])).collect()
     }
 }
 
