@@ -131,18 +131,26 @@ impl TableSurface {
 
     /// Height (mm) of the table top at table point `(a, b)`.
     pub fn height_at(&self, a: f64, b: f64) -> f64 {
+        self.bow_at(a, b) + self.grain_at(a, b)
+    }
+
+    /// The bow (mm) at `(a, b)`.
+    pub fn bow_at(&self, a: f64, b: f64) -> f64 {
         let [x, y, z] = self.bow;
+        x * a * a + y * a * b + z * b * b
+    }
+
+    /// The grain (mm) at `(a, b)`.
+    pub fn grain_at(&self, a: f64, b: f64) -> f64 {
         let (s, c) = self.grain_rotation;
         let along = (c * a + s * b) / self.grain_period_mm[0];
         let across = (-s * a + c * b) / self.grain_period_mm[1];
-        x * a * a
-            + y * a * b
-            + z * b * b
-            + self.grain_mm * value_noise(self.grain_seed, along, across)
+        self.grain_mm * value_noise(self.grain_seed, along, across)
     }
 }
 
-/// A garment lying on a [`TableSurface`]: the cloth follows the table's shape.
+/// A garment lying on a [`TableSurface`]: the cloth follows the table's bow and covers its
+/// grain.
 pub struct OnTable<'a> {
     pub cloth: &'a ClothHeights,
     pub table: &'a TableSurface,
@@ -150,10 +158,14 @@ pub struct OnTable<'a> {
 
 impl Surface for OnTable<'_> {
     fn height_at(&self, a: f64, b: f64) -> f64 {
-        self.table.height_at(a, b) + self.cloth.height_at(a, b)
+        self.table.bow_at(a, b) + self.cloth.height_at(a, b)
     }
 
     fn garment_at(&self, a: f64, b: f64) -> bool {
         self.cloth.garment_at(a, b)
+    }
+
+    fn detail_at(&self, a: f64, b: f64) -> Option<f64> {
+        (!self.cloth.garment_at(a, b)).then(|| self.table.grain_at(a, b))
     }
 }

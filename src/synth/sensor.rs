@@ -95,6 +95,12 @@ pub trait Surface: Sync {
     fn slope_near(&self, _a: f64, _b: f64) -> Option<(f64, f64)> {
         None
     }
+    /// A fine relief (mm) added along the normal where the ray meets the surface, too small
+    /// to move the hit point: a table's grain, looked up once per pixel instead of once per
+    /// marching step.
+    fn detail_at(&self, _a: f64, _b: f64) -> Option<f64> {
+        None
+    }
 }
 
 impl Surface for ClothHeights {
@@ -203,6 +209,10 @@ pub fn march<S: Surface, L: Copy + Send + Sync>(
                     }
                 }
                 let (a, b) = table_xy(t);
+                if let Some(detail) = cloth.detail_at(a, b) {
+                    // Raising the surface by `detail` along its normal brings it nearer.
+                    t += detail / up_r;
+                }
                 d_row[u] = t as f32;
                 l_row[u] = label(a, b);
             }
