@@ -1,5 +1,5 @@
 //! Fusion of feature blocks into one vector, always in the authors' order: BSP (the LLC code),
-//! LBP, SI, TSD (L-S-T-B = 256 + 174 + 9 + 100 = 539 dimensions by default), then the FINDDD
+//! LBP, SI, TSD (L-S-T-B = 256 + 232 + 9 + 100 = 597 dimensions by default), then the FINDDD
 //! baseline's bag of features when asked for.
 
 use crate::classifier::Samples;

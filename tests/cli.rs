@@ -73,7 +73,7 @@ fn features_prints_one_json_object() {
     assert!(v["plane"]["offset_mm"].is_f64());
     assert!(v["plane"]["rms_mm"].as_f64().unwrap() < 3.0);
     assert_eq!(len_of(&v, "/blocks/si"), 9);
-    assert_eq!(len_of(&v, "/blocks/lbp"), 174);
+    assert_eq!(len_of(&v, "/blocks/lbp"), 232);
     assert_eq!(len_of(&v, "/blocks/tsd"), 100);
     assert!(v["bsp"]["count"].as_u64().unwrap() > 0);
     assert_eq!(v["bsp"]["dims"], 25);
@@ -225,7 +225,7 @@ fn demo_runs_the_main_job() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // The cross-validation table: a headline, then one row per category.
     assert!(
-        stdout.lines().next().unwrap().starts_with("L-S-T-B with svm-rbf (539 dims)"),
+        stdout.lines().next().unwrap().starts_with("L-S-T-B with svm-rbf (597 dims)"),
         "{stdout}"
     );
     for category in ["tshirt", "shirt", "sweater", "jeans", "towel"] {

@@ -60,7 +60,7 @@ fn extracts_resumes_and_shards_to_identical_outputs() {
     assert!(index.contains("t2.png,t2.png,p2,polo,xtion"));
     let frame: serde_json::Value = serde_json::from_slice(&first["frames/j1.png.json"]).unwrap();
     assert_eq!(frame["frame"]["category"], "trousers");
-    assert_eq!(frame["blocks"]["lbp"].as_array().unwrap().len(), 174);
+    assert_eq!(frame["blocks"]["lbp"].as_array().unwrap().len(), 232);
     assert!(frame.get("timings_ms").is_none());
 
     // An interrupted run: two frames never finished, one left a temporary file behind.

@@ -85,16 +85,16 @@ fn item_level_cross_validation_never_leaks_and_counts_every_frame() {
     };
     let r = evaluate_frames(&frames, &settings, false).unwrap();
     assert_eq!(r.labels, vec!["jeans", "shirt", "towel"]);
-    assert_eq!(r.dims, 8 + 174 + 9 + 100);
+    assert_eq!(r.dims, 8 + 232 + 9 + 100);
     assert_eq!(
         r.confusion.iter().flatten().sum::<u64>(),
         2 * 18,
         "each frame tested once a repeat"
     );
     assert_eq!(r.split_accuracies.len(), 6);
-    // Global blocks only: no codebook, 283 dims.
+    // Global blocks only: no codebook, 341 dims (LBP 232, SI 9, TSD 100).
     let global = EvalSettings { blocks: "L,S,T".parse::<BlockSet>().unwrap(), ..settings.clone() };
-    assert_eq!(evaluate_frames(&frames, &global, false).unwrap().dims, 283);
+    assert_eq!(evaluate_frames(&frames, &global, false).unwrap().dims, 341);
     // More folds than items per class cannot split by item.
     let too_many = EvalSettings { folds: 4, ..settings };
     assert!(evaluate_frames(&frames, &too_many, false).is_err());

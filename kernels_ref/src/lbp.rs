@@ -5,8 +5,8 @@
 //! tolerance `t` in mm, `neighbour > centre + t`; `t = 0` is VLFeat's strict `>`).
 //! Codes map to 58 bins: the 56 uniform patterns with 1..=7 ones, one bin for all-zeros and
 //! all-ones, one bin for the 198 non-uniform patterns. The descriptor is one histogram per level
-//! of a Gaussian pyramid (by default levels 0, 1, 2), each normalised on its own: 58 x 3 = 174
-//! values.
+//! of a Gaussian pyramid (by default levels 0, 1, 2, 3), each normalised on its own: 58 x 4 =
+//! 232 values (the paper's 3 levels give 174).
 //!
 //! Why a tolerance rather than quantising the image first: with strict `>` a sensor's noise
 //! decides every near-tie, so a flat patch gives random codes. `neighbour > centre + t` clears
@@ -196,14 +196,15 @@ pub enum HistogramNorm {
 /// ```
 /// use kernels_ref::lbp::{HistogramNorm, LbpParams};
 /// let p = LbpParams::default();
-/// assert_eq!((p.levels, p.norm, p.tolerance_mm, p.first_level), (3, HistogramNorm::L1, 0.0, 0));
+/// assert_eq!((p.levels, p.norm, p.tolerance_mm, p.first_level), (4, HistogramNorm::L1, 0.05, 0));
 /// assert!(LbpParams { tolerance_mm: -0.1, ..p.clone() }.validate().is_err());
-/// assert!(LbpParams { first_level: 6, ..p }.validate().is_err()); // 6 + 3 levels > 8
+/// assert!(LbpParams { first_level: 5, ..p }.validate().is_err()); // 5 + 4 levels > 8
 /// ```
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LbpParams {
-    /// Pyramid levels histogrammed, each contributing 58 values (paper: 3).
+    /// Pyramid levels histogrammed, each contributing 58 values (paper: 3; default 4, see
+    /// `Default`).
     pub levels: usize,
     /// Per-level normalisation.
     pub norm: HistogramNorm,
@@ -226,8 +227,16 @@ pub const MAX_TOLERANCE_MM: f32 = 100.0;
 pub const MAX_PYRAMID_LEVELS: usize = 8;
 
 impl Default for LbpParams {
+    /// Four levels from the height map itself, tolerance 0.05 mm: chosen (2026-12-22) by the
+    /// `robustness` matrix on 12 generated sensor conditions (stereo and Xtion-like models,
+    /// noise x0.5/x1/x3, 58 and 40 degree lenses; 180 frames each, 5 folds by item x 2
+    /// repeats, LBP alone, SVM RBF). Mean same-condition accuracy 55.3% (worst 46.1%)
+    /// against 51.9% (worst 38.9%) for the paper's 3 levels with strict `>`: the fourth,
+    /// coarsest level carries the shape that noisy or smoothed sensors keep, and 0.05 mm
+    /// stops sub-noise differences from deciding the finest level's codes. Larger tolerances
+    /// (0.1 mm) lose on the smoothed Xtion-like frames; see docs/robustness.md.
     fn default() -> Self {
-        LbpParams { levels: 3, norm: HistogramNorm::L1, tolerance_mm: 0.0, first_level: 0 }
+        LbpParams { levels: 4, norm: HistogramNorm::L1, tolerance_mm: 0.05, first_level: 0 }
     }
 }
 
@@ -285,13 +294,13 @@ fn normalise(hist: &[u32; LBP_BINS], norm: HistogramNorm) -> [f32; LBP_BINS] {
 /// The multi-scale LBP descriptor: per pyramid level `first_level .. first_level + levels`
 /// (`reduce` on the height map, `reduce_mask` on the garment mask) the 58-bin histogram of
 /// codes with tolerance `tolerance_mm` inside the garment, normalised per level, concatenated
-/// lowest level first: `58 * levels` values (174 for the default 3 levels).
+/// lowest level first: `58 * levels` values (232 for the default 4 levels).
 ///
 /// ```
 /// use kernels_ref::grid::Grid;
 /// use kernels_ref::lbp::{lbp_features, LbpParams};
 /// let f = lbp_features(&Grid::new(16, 16, 0.0f32), &Grid::new(16, 16, true), &LbpParams::default());
-/// assert_eq!(f.len(), 174);
+/// assert_eq!(f.len(), 232);
 /// assert_eq!(f[56], 1.0); // flat image: everything in the flat bin
 /// ```
 pub fn lbp_features(height: &Grid<f32>, garment: &Mask, p: &LbpParams) -> Vec<f32> {
