@@ -19,6 +19,9 @@ pub(crate) enum KernelFn {
         /// Width, > 0.
         gamma: f64,
     },
+    /// Given as a matrix (libsvm `-t 4`): a support vector holds its row number in the
+    /// training set, a sample its kernel values against every training row.
+    Precomputed,
 }
 
 /// libsvm `Kernel::dot`: a plain sum in feature order (no reassociation, so no SIMD split),
@@ -46,6 +49,8 @@ impl KernelFn {
                 }
                 (-gamma * sum).exp()
             }
+            // libsvm `kernel_precomputed`: the sample's value at the support vector's row.
+            KernelFn::Precomputed => x[z[0] as usize],
         }
     }
 }
@@ -77,6 +82,7 @@ impl ProblemRows<'_> {
             KernelFn::Rbf { gamma } => {
                 (-gamma * (self.x_square[i] + self.x_square[j] - 2.0 * dot)).exp()
             }
+            KernelFn::Precomputed => unreachable!("precomputed kernels are held densely"),
         }
     }
 
@@ -119,12 +125,21 @@ impl ProblemRows<'_> {
 const COLUMN_DOTS: usize = 8;
 
 /// libsvm `SVC_Q`: the matrix `Q = (y_i y_j K(x_i, x_j))` of one binary C-SVC problem, handed
-/// out column by column through an LRU cache.
+/// out column by column through an LRU cache, or held whole when the kernel was precomputed.
 pub(crate) struct SvcQ<'a> {
-    rows: ProblemRows<'a>,
     /// `Q[i][i]` in `f64` (libsvm `QD`).
     diagonal: Vec<f64>,
-    cache: ColumnCache,
+    storage: Storage<'a>,
+}
+
+/// Where the columns of Q come from.
+enum Storage<'a> {
+    /// Computed from the features on demand, kept in libsvm's cache.
+    Cached { rows: ProblemRows<'a>, cache: ColumnCache },
+    /// The whole `l x l` matrix, row-major, in position order (rows and columns swapped
+    /// together): with a precomputed kernel a column costs nothing to compute, so there is
+    /// nothing for a cache to save.
+    Dense { l: usize, q: Vec<f32> },
 }
 
 impl<'a> SvcQ<'a> {
@@ -137,14 +152,33 @@ impl<'a> SvcQ<'a> {
         kernel: KernelFn,
         cache_bytes: usize,
     ) -> SvcQ<'a> {
+        assert_ne!(kernel, KernelFn::Precomputed, "a precomputed kernel has no features");
         let l = rows.len();
         let x_square = match kernel {
             KernelFn::Rbf { .. } => rows.iter().map(|&r| dot(data.row(r), data.row(r))).collect(),
-            KernelFn::Linear => Vec::new(),
+            KernelFn::Linear | KernelFn::Precomputed => Vec::new(),
         };
         let rows = ProblemRows { data, rows, x_square, y, kernel };
         let diagonal = (0..l).map(|i| rows.kernel(i, i)).collect();
-        SvcQ { rows, diagonal, cache: ColumnCache::new(l, cache_bytes) }
+        SvcQ {
+            diagonal,
+            storage: Storage::Cached { rows, cache: ColumnCache::new(l, cache_bytes) },
+        }
+    }
+
+    /// The problem whose kernel between positions `i` and `j` is `kernel(i, j)` (symmetric),
+    /// labels `y`: Q rounded to `f32` exactly as [`Self::new`] rounds it, so that the same
+    /// kernel values give the same solver steps.
+    pub(crate) fn precomputed(y: &[i8], kernel: impl Fn(usize, usize) -> f64) -> SvcQ<'static> {
+        let l = y.len();
+        let mut q = vec![0f32; l * l];
+        for i in 0..l {
+            for j in 0..l {
+                q[i * l + j] = (f64::from(y[i] * y[j]) * kernel(i, j)) as f32;
+            }
+        }
+        let diagonal = (0..l).map(|i| kernel(i, i)).collect();
+        SvcQ { diagonal, storage: Storage::Dense { l, q } }
     }
 
     /// The diagonal `Q[i][i]` (libsvm `get_QD`).
@@ -154,23 +188,34 @@ impl<'a> SvcQ<'a> {
 
     /// Fills what is missing of column `i` up to `len` (libsvm `get_Q` without the return).
     fn fill(&mut self, i: usize, len: usize) {
-        let start = self.cache.request(i, len);
-        if start < len {
-            let column = self.cache.column_mut(i);
-            self.rows.q_column(i, start, &mut column[start..len]);
+        if let Storage::Cached { rows, cache } = &mut self.storage {
+            let start = cache.request(i, len);
+            if start < len {
+                let column = cache.column_mut(i);
+                rows.q_column(i, start, &mut column[start..len]);
+            }
+        }
+    }
+
+    /// Column `i` up to `len`, once [`Self::fill`]ed.
+    fn get(&self, i: usize, len: usize) -> &[f32] {
+        match &self.storage {
+            Storage::Cached { cache, .. } => &cache.column(i)[..len],
+            // Q is symmetric and kept so: row i is column i.
+            Storage::Dense { l, q } => &q[i * l..i * l + len],
         }
     }
 
     /// `Q[i][0..len)` (libsvm `get_Q`).
     pub(crate) fn column(&mut self, i: usize, len: usize) -> &[f32] {
         self.fill(i, len);
-        &self.cache.column(i)[..len]
+        self.get(i, len)
     }
 
     /// `Q[i][0..len)` and the whole diagonal.
     pub(crate) fn column_and_diagonal(&mut self, i: usize, len: usize) -> (&[f32], &[f64]) {
         self.fill(i, len);
-        (&self.cache.column(i)[..len], &self.diagonal)
+        (self.get(i, len), &self.diagonal)
     }
 
     /// Columns `i` and `j` up to `len` together, for one SMO step. Fetching `j` cannot evict
@@ -178,17 +223,31 @@ impl<'a> SvcQ<'a> {
     pub(crate) fn column_pair(&mut self, i: usize, j: usize, len: usize) -> (&[f32], &[f32]) {
         self.fill(i, len);
         self.fill(j, len);
-        (&self.cache.column(i)[..len], &self.cache.column(j)[..len])
+        (self.get(i, len), self.get(j, len))
     }
 
     /// libsvm `SVC_Q::swap_index`: positions `i` and `j` trade places everywhere.
     pub(crate) fn swap_index(&mut self, i: usize, j: usize) {
-        self.cache.swap_index(i, j);
-        self.rows.rows.swap(i, j);
-        if !self.rows.x_square.is_empty() {
-            self.rows.x_square.swap(i, j);
+        match &mut self.storage {
+            Storage::Cached { rows, cache } => {
+                cache.swap_index(i, j);
+                rows.rows.swap(i, j);
+                if !rows.x_square.is_empty() {
+                    rows.x_square.swap(i, j);
+                }
+                rows.y.swap(i, j);
+            }
+            Storage::Dense { l, q } => {
+                if i != j {
+                    let (lo, hi) = (i.min(j), i.max(j));
+                    let (head, tail) = q.split_at_mut(hi * *l);
+                    head[lo * *l..(lo + 1) * *l].swap_with_slice(&mut tail[..*l]);
+                    for row in q.chunks_exact_mut(*l) {
+                        row.swap(i, j);
+                    }
+                }
+            }
         }
-        self.rows.y.swap(i, j);
         self.diagonal.swap(i, j);
     }
 }
@@ -220,15 +279,32 @@ mod tests {
         for kernel in [KernelFn::Linear, KernelFn::Rbf { gamma: 0.37 }] {
             let y = (0..21).map(|r| if r % 3 == 0 { -1 } else { 1 }).collect();
             let q = SvcQ::new(&data, (0..21).rev().collect(), y, kernel, 1 << 20);
+            let Storage::Cached { rows, .. } = &q.storage else { unreachable!() };
             for i in [0, 5, 20] {
                 for from in [0, 3, 13, 21] {
                     let mut out = vec![0f32; 21 - from];
-                    q.rows.q_column(i, from, &mut out);
+                    rows.q_column(i, from, &mut out);
                     for (t, &v) in out.iter().enumerate() {
-                        assert_eq!(v.to_bits(), q.rows.q(i, from + t).to_bits(), "{i} {from} {t}");
+                        assert_eq!(v.to_bits(), rows.q(i, from + t).to_bits(), "{i} {from} {t}");
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_dense_q_swaps_like_a_cached_one() {
+        let data = Samples::from_rows(&[[1.0, 2.0], [3.0, -1.0], [0.5, 0.5], [-1.0, 0.25]]);
+        let y = vec![1, 1, -1, -1];
+        let mut cached = SvcQ::new(&data, vec![0, 1, 2, 3], y.clone(), KernelFn::Linear, 1 << 20);
+        let mut dense = SvcQ::precomputed(&y, |i, j| dot(data.row(i), data.row(j)));
+        for (i, j) in [(0, 3), (1, 2), (2, 2), (3, 1)] {
+            cached.swap_index(i, j);
+            dense.swap_index(i, j);
+            for c in 0..4 {
+                assert_eq!(cached.column(c, 4), dense.column(c, 4), "after swap ({i}, {j})");
+            }
+            assert_eq!(cached.diagonal(), dense.diagonal());
         }
     }
 

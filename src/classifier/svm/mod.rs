@@ -31,6 +31,7 @@ mod cache;
 mod kernel;
 mod model;
 mod params;
+mod precomputed;
 mod solver;
 #[cfg(test)]
 mod tests;
@@ -43,6 +44,7 @@ use crate::error::{Error, Result};
 
 pub use self::model::SvmModel;
 pub use self::params::{CheckedSvmParams, Gamma, Kernel, Multiclass, SvmParams};
+pub use self::precomputed::{fit_precomputed, KernelMatrix, PrecomputedSvm};
 
 /// One binary C-SVC problem: positions in the class-grouped training matrix and their +1/-1.
 struct BinaryProblem {
@@ -75,75 +77,105 @@ pub fn fit(
     }
     let params = params.params();
     let kernel = params.kernel.resolve(x.cols());
-
-    // libsvm `svm_group_classes`: samples of one class made contiguous, in their order,
-    // classes in index order (libsvm orders them by first appearance; the test writes its
-    // files sorted by class so that both agree).
-    let mut count = vec![0usize; n_classes];
-    for &c in y {
-        count[c] += 1;
-    }
-    let mut start = vec![0usize; n_classes];
-    for c in 1..n_classes {
-        start[c] = start[c - 1] + count[c - 1];
-    }
-    let mut perm = vec![0usize; y.len()];
-    let mut next = start.clone();
-    for (i, &c) in y.iter().enumerate() {
-        perm[next[c]] = i;
-        next[c] += 1;
-    }
-    let grouped = x.select(&perm);
-    let class_of = |position: usize| start.partition_point(|&s| s <= position) - 1;
-
-    let problems: Vec<BinaryProblem> = match params.multiclass {
-        Multiclass::Ovo => {
-            let mut problems = Vec::with_capacity(n_classes * (n_classes - 1) / 2);
-            for i in 0..n_classes {
-                for j in i + 1..n_classes {
-                    let rows_i = start[i]..start[i] + count[i];
-                    let rows_j = start[j]..start[j] + count[j];
-                    let y =
-                        std::iter::repeat_n(1, count[i]).chain(std::iter::repeat_n(-1, count[j]));
-                    problems.push(BinaryProblem {
-                        rows: rows_i.chain(rows_j).collect(),
-                        y: y.collect(),
-                    });
-                }
-            }
-            problems
-        }
-        Multiclass::Ovr => (0..n_classes)
-            .map(|c| BinaryProblem {
-                rows: (0..grouped.rows()).collect(),
-                y: (0..grouped.rows()).map(|r| if class_of(r) == c { 1 } else { -1 }).collect(),
-            })
-            .collect(),
-    };
+    let classes = ClassGroups::new(y, n_classes, params.multiclass);
+    let grouped = x.select(&classes.perm);
 
     // libsvm gives each problem the whole budget, one after the other; problems solved at the
     // same time share it here. The cache size changes no value, only the speed.
-    let at_once = rayon::current_num_threads().clamp(1, problems.len());
+    let at_once = rayon::current_num_threads().clamp(1, classes.problems.len());
     let cache_bytes = params.cache_bytes / at_once;
-    let solutions: Vec<BinarySolution> = problems
+    let solutions: Vec<BinarySolution> = classes
+        .problems
         .par_iter()
-        .map(|problem| train_one(&grouped, problem, kernel, params, cache_bytes))
+        .map(|problem| {
+            let q =
+                SvcQ::new(&grouped, problem.rows.clone(), problem.y.clone(), kernel, cache_bytes);
+            train_one(q, problem, params)
+        })
         .collect();
+    Ok(classes.assemble(&grouped, &solutions, kernel, params.multiclass))
+}
 
-    Ok(model::assemble(&grouped, &perm, &count, &problems, &solutions, kernel, params.multiclass))
+/// The training samples grouped by class and the binary problems on them.
+struct ClassGroups {
+    /// Training row at each grouped position.
+    perm: Vec<usize>,
+    /// Samples of each class.
+    count: Vec<usize>,
+    problems: Vec<BinaryProblem>,
+}
+
+impl ClassGroups {
+    /// libsvm `svm_group_classes`: samples of one class made contiguous, in their order,
+    /// classes in index order (libsvm orders them by first appearance; the test writes its
+    /// files sorted by class so that both agree); then the binary problems of `multiclass`.
+    fn new(y: &[usize], n_classes: usize, multiclass: Multiclass) -> ClassGroups {
+        let mut count = vec![0usize; n_classes];
+        for &c in y {
+            count[c] += 1;
+        }
+        let mut start = vec![0usize; n_classes];
+        for c in 1..n_classes {
+            start[c] = start[c - 1] + count[c - 1];
+        }
+        let mut perm = vec![0usize; y.len()];
+        let mut next = start.clone();
+        for (i, &c) in y.iter().enumerate() {
+            perm[next[c]] = i;
+            next[c] += 1;
+        }
+        let class_of = |position: usize| start.partition_point(|&s| s <= position) - 1;
+        let l = y.len();
+        let problems: Vec<BinaryProblem> = match multiclass {
+            Multiclass::Ovo => {
+                let mut problems = Vec::with_capacity(n_classes * (n_classes - 1) / 2);
+                for i in 0..n_classes {
+                    for j in i + 1..n_classes {
+                        let rows_i = start[i]..start[i] + count[i];
+                        let rows_j = start[j]..start[j] + count[j];
+                        let y = std::iter::repeat_n(1, count[i])
+                            .chain(std::iter::repeat_n(-1, count[j]));
+                        problems.push(BinaryProblem {
+                            rows: rows_i.chain(rows_j).collect(),
+                            y: y.collect(),
+                        });
+                    }
+                }
+                problems
+            }
+            Multiclass::Ovr => (0..n_classes)
+                .map(|c| BinaryProblem {
+                    rows: (0..l).collect(),
+                    y: (0..l).map(|r| if class_of(r) == c { 1 } else { -1 }).collect(),
+                })
+                .collect(),
+        };
+        ClassGroups { perm, count, problems }
+    }
+
+    fn assemble(
+        &self,
+        grouped: &Samples,
+        solutions: &[BinarySolution],
+        kernel: KernelFn,
+        multiclass: Multiclass,
+    ) -> SvmModel {
+        model::assemble(
+            grouped,
+            &self.perm,
+            &self.count,
+            &self.problems,
+            solutions,
+            kernel,
+            multiclass,
+        )
+    }
 }
 
 /// libsvm `svm_train_one` with `solve_c_svc`: `min 0.5 a^T Q a - e^T a`, `y^T a = 0`,
 /// `0 <= a_i <= C`, from `a = 0`; returns `y_i a_i` and `rho`.
-fn train_one(
-    data: &Samples,
-    problem: &BinaryProblem,
-    kernel: KernelFn,
-    params: &SvmParams,
-    cache_bytes: usize,
-) -> BinarySolution {
+fn train_one(mut q: SvcQ<'_>, problem: &BinaryProblem, params: &SvmParams) -> BinarySolution {
     let l = problem.rows.len();
-    let mut q = SvcQ::new(data, problem.rows.clone(), problem.y.clone(), kernel, cache_bytes);
     let mut alpha = vec![0.0; l];
     let minus_ones = vec![-1.0; l];
     let info = solver::solve(

@@ -180,6 +180,9 @@ impl SvmModel {
         match self.kernel {
             KernelFn::Linear => Kernel::Linear,
             KernelFn::Rbf { gamma } => Kernel::rbf(gamma),
+            KernelFn::Precomputed => {
+                unreachable!("a precomputed-kernel model is only reached through PrecomputedSvm")
+            }
         }
     }
 

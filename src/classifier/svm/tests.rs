@@ -356,3 +356,49 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_precomputed_kernel_gives_the_feature_models_bit_for_bit() {
+    let (x, y) = random_problem(17, 90, 7, 3);
+    let (probes, _) = random_problem(18, 12, 7, 3);
+    for multiclass in [Multiclass::Ovo, Multiclass::Ovr] {
+        for kernel in [KernelFn::Rbf { gamma: 0.37 }, KernelFn::Linear] {
+            let public = match kernel {
+                KernelFn::Rbf { gamma } => Kernel::rbf(gamma),
+                _ => Kernel::Linear,
+            };
+            let params =
+                SvmParams::new().c(10.0).kernel(public).multiclass(multiclass).check().unwrap();
+            let features = fit(&params, &x, &y, 3).unwrap();
+            // The kernel as training computes it (libsvm: |x|^2 + |z|^2 - 2 <x, z>).
+            let sq: Vec<f64> = (0..x.rows()).map(|i| kernel::dot(x.row(i), x.row(i))).collect();
+            let k = KernelMatrix::from_fn(x.rows(), |i, j| {
+                let d = kernel::dot(x.row(i), x.row(j));
+                match kernel {
+                    KernelFn::Rbf { gamma } => (-gamma * (sq[i] + sq[j] - 2.0 * d)).exp(),
+                    _ => d,
+                }
+            });
+            let pre = fit_precomputed(&params, &k, &y, 3).unwrap();
+            assert_eq!(pre.support_indices(), features.support_indices());
+            assert_eq!(pre.rho(), features.rho(), "{multiclass:?} {kernel:?}");
+            assert_eq!(pre.dual_coef(), features.dual_coef());
+            for p in 0..probes.rows() {
+                let row: Vec<f64> =
+                    (0..x.rows()).map(|j| kernel.eval(probes.row(p), x.row(j))).collect();
+                let (a, b) = (pre.decision_values(&row), features.decision_values(probes.row(p)));
+                assert_eq!(a, b);
+                assert_eq!(pre.predict(&row), features.predict(probes.row(p)));
+            }
+        }
+    }
+}
+
+#[test]
+fn a_bad_kernel_matrix_is_refused() {
+    assert!(KernelMatrix::new(2, vec![1.0; 3]).is_err());
+    assert!(KernelMatrix::new(1, vec![f64::NAN]).is_err());
+    let k = KernelMatrix::new(2, vec![1.0, 0.0, 0.0, 1.0]).unwrap();
+    let params = SvmParams::new().check().unwrap();
+    assert!(fit_precomputed(&params, &k, &[0, 0, 1], 2).is_err(), "one label per row");
+}
