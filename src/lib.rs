@@ -27,4 +27,5 @@ pub mod scaler;
 pub mod serve;
 pub mod sorting;
 pub mod synth;
+pub mod tune;
 pub mod viz;

@@ -1,0 +1,175 @@
+use super::*;
+use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
+use crate::classifier::{Classifier, Samples};
+use crate::scaler::MinMaxScaler;
+use kernels_ref::rng::SplitMix64;
+
+/// `n` rows of 3 classes: block `I` (4 columns) carries the class in its mean with noise of
+/// width `spread`, block `N` (40 columns) is pure (binary) noise.
+fn informative_and_noise(seed: u64, n: usize, spread: f64) -> (Samples, Vec<usize>) {
+    let mut rng = SplitMix64::new(seed);
+    let mut rows = Vec::new();
+    let y: Vec<usize> = (0..n).map(|r| r % 3).collect();
+    for &c in &y {
+        let mut row: Vec<f64> =
+            (0..4).map(|k| ((c + k) % 3) as f64 + spread * (rng.next_f64() - 0.5)).collect();
+        // Binary noise: random neighbours by Hamming distance, which an RBF kernel follows.
+        row.extend((0..40).map(|_| (rng.next_f64() < 0.5) as u8 as f64));
+        rows.push(row);
+    }
+    (Samples::from_rows(&rows), y)
+}
+
+fn layout() -> Vec<(String, usize)> {
+    vec![("I".to_string(), 4), ("N".to_string(), 40)]
+}
+
+/// Test accuracy of an SVM RBF trained on `train` with `choice` (or the defaults).
+fn accuracy(
+    train: (&Samples, &[usize]),
+    test: (&Samples, &[usize]),
+    cols: Range<usize>,
+    choice: Option<&TuneChoice>,
+) -> f64 {
+    let pick = |x: &Samples| {
+        let rows: Vec<Vec<f64>> = (0..x.rows()).map(|r| x.row(r)[cols.clone()].to_vec()).collect();
+        Samples::from_rows(&rows)
+    };
+    let (xt, xv) = (pick(train.0), pick(test.0));
+    let scaler = MinMaxScaler::fit(&xt).unwrap();
+    let (mut xt, mut xv) = (scaler.transform(&xt).unwrap(), scaler.transform(&xv).unwrap());
+    let mut settings = ClassifierSettings::default();
+    if let Some(c) = choice {
+        (xt, xv) = (c.weights.apply(&xt), c.weights.apply(&xv));
+        (settings.c, settings.gamma) = (c.c, c.gamma);
+    }
+    let model = settings.fit(&xt, train.1, 3).unwrap();
+    let hits = (0..xv.rows()).filter(|&r| model.predict(xv.row(r)) == test.1[r]).count();
+    hits as f64 / xv.rows() as f64
+}
+
+use std::ops::Range;
+
+#[test]
+fn tuning_weights_the_informative_block_up_and_matches_it_alone() {
+    let (x, y) = informative_and_noise(5, 240, 3.0);
+    let (xt, yt) = informative_and_noise(6, 600, 3.0);
+    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
+    let items: Vec<&str> = items.iter().map(String::as_str).collect();
+    let none = BTreeSet::new();
+    let p = TuneProblem {
+        x: &x,
+        layout: &layout(),
+        y: &y,
+        n_classes: 3,
+        items: &items,
+        outer_test_items: &none,
+    };
+    let choice = tune(&p, &ClassifierSettings::default(), &TuneSettings::default(), 9).unwrap();
+    let w = &choice.weights.weights;
+    assert!(w[0] > w[1], "informative {} vs noise {}", w[0], w[1]);
+    assert!(choice.inner_accuracy >= choice.default_accuracy);
+    let tuned = accuracy((&x, &y), (&xt, &yt), 0..44, Some(&choice));
+    let fused = accuracy((&x, &y), (&xt, &yt), 0..44, None);
+    let alone = accuracy((&x, &y), (&xt, &yt), 0..4, None);
+    let noise = accuracy((&x, &y), (&xt, &yt), 4..44, None);
+    eprintln!("tuned {tuned} fused {fused} informative {alone} noise {noise} {choice:?}");
+    assert!(fused < alone - 0.1, "the noise block must hurt the untuned fusion: {fused} {alone}");
+    assert!(tuned >= alone.max(noise) - 0.01, "tuned {tuned}, best single block {alone}");
+}
+
+#[test]
+fn the_linear_svm_is_tuned_without_gamma_and_forests_are_refused() {
+    let (x, y) = informative_and_noise(7, 90, 1.5);
+    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
+    let items: Vec<&str> = items.iter().map(String::as_str).collect();
+    let none = BTreeSet::new();
+    let p = TuneProblem {
+        x: &x,
+        layout: &layout(),
+        y: &y,
+        n_classes: 3,
+        items: &items,
+        outer_test_items: &none,
+    };
+    let linear = ClassifierSettings { kind: ClassifierKind::SvmLinear, ..Default::default() };
+    let s = TuneSettings { sweeps: 1, ..TuneSettings::default() };
+    let choice = tune(&p, &linear, &s, 1).unwrap();
+    assert_eq!(choice.gamma, None);
+    assert!(s.c_steps.iter().any(|&e| choice.c == 10.0 * 2f64.powi(e)), "{}", choice.c);
+    let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..Default::default() };
+    let e = tune(&p, &rf, &s, 1).unwrap_err().to_string();
+    assert!(e.contains("--tune") && e.contains("rf"), "{e}");
+}
+
+#[test]
+fn a_leaking_inner_split_is_refused() {
+    let test: BTreeSet<&str> = ["t1", "t2"].into();
+    // A fair split: items a, b, c, d over 2 folds.
+    let items = ["a", "a", "b", "c", "d", "d"];
+    assert!(check_inner_folds(&items, &[0, 0, 1, 0, 1, 1], 2, &test).is_ok());
+    // An outer test item put into inner fold 1: it is in fold 0's training part.
+    let leaking = ["a", "a", "b", "t2", "d", "d"];
+    let e = check_inner_folds(&leaking, &[0, 0, 1, 1, 0, 0], 2, &test).unwrap_err();
+    assert!(e.to_string().contains("outer test item `t2`"), "{e}");
+    // An item split across an inner split.
+    let e = check_inner_folds(&items, &[0, 1, 1, 0, 1, 1], 2, &test).unwrap_err();
+    assert!(e.to_string().contains("both sides"), "{e}");
+    // `tune` itself refuses training rows that hold a test item.
+    let (x, y) = informative_and_noise(3, 36, 1.0);
+    let names: Vec<String> =
+        (0..36).map(|r| if r == 5 { "t1".to_string() } else { format!("i{r}") }).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let p = TuneProblem {
+        x: &x,
+        layout: &layout(),
+        y: &y,
+        n_classes: 3,
+        items: &names,
+        outer_test_items: &test,
+    };
+    let e = tune(&p, &ClassifierSettings::default(), &TuneSettings::default(), 0).unwrap_err();
+    assert!(e.to_string().contains("tuning leak"), "{e}");
+}
+
+#[test]
+fn the_weighted_block_kernel_is_the_rbf_of_the_weighted_vectors() {
+    let (x, _) = informative_and_noise(2, 12, 1.0);
+    let x = MinMaxScaler::fit_transform(&x).unwrap().1;
+    let ranges = [0..4, 4..44];
+    let (train, val) = (x.select(&(0..8).collect::<Vec<_>>()), x.select(&[8, 9, 10, 11]));
+    let (gamma, w) = (0.3, [1.5, 0.25]);
+    let weights = BlockWeights {
+        names: vec!["I".into(), "N".into()],
+        lengths: vec![4, 40],
+        weights: w.to_vec(),
+    };
+    let (wt, wv) = (weights.apply(&train), weights.apply(&val));
+    let w2 = [w[0] * w[0], w[1] * w[1]];
+    let rbf = FoldKernels::new(KernelKind::Rbf, &train, &val, &ranges);
+    let lin = FoldKernels::new(KernelKind::Linear, &train, &val, &ranges);
+    let (kt, kv) = (rbf.train_kernel(gamma, &w2), rbf.val_kernel(gamma, &w2));
+    let (lt, lv) = (lin.train_kernel(0.0, &w2), lin.val_kernel(0.0, &w2));
+    let d2 = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+    for j in 0..8 {
+        for i in 0..8 {
+            let want = (-gamma * d2(wt.row(i), wt.row(j))).exp();
+            assert!((kt.get(i, j) - want).abs() < 1e-12);
+            assert!((lt.get(i, j) - dot(wt.row(i), wt.row(j))).abs() < 1e-12);
+        }
+        for v in 0..4 {
+            assert!((kv[v][j] - (-gamma * d2(wv.row(v), wt.row(j))).exp()).abs() < 1e-12);
+            assert!((lv[v][j] - dot(wv.row(v), wt.row(j))).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn bad_settings_are_refused() {
+    assert!(TuneSettings::default().check().is_ok());
+    assert!(TuneSettings { folds: 1, ..Default::default() }.check().is_err());
+    assert!(TuneSettings { c_steps: vec![1, 2], ..Default::default() }.check().is_err());
+    assert!(TuneSettings { weights: vec![0.5, 2.0], ..Default::default() }.check().is_err());
+    assert!(TuneSettings { weights: vec![1.0, -1.0], ..Default::default() }.check().is_err());
+}
