@@ -161,6 +161,23 @@ pub fn fuse(set: &BlockSet, f: &FrameRecord, codes: &LocalCodes) -> Vec<f64> {
     v
 }
 
+/// The `(block letter, columns)` of each block of `set` in a fused vector, in fusion order.
+pub fn block_layout(set: &BlockSet, f: &FrameRecord, codes: &LocalCodes) -> Vec<(String, usize)> {
+    set.blocks()
+        .iter()
+        .map(|&b| {
+            let len = match b {
+                Block::Bsp => codes.bsp.map_or(0, <[f32]>::len),
+                Block::Lbp => f.lbp.len(),
+                Block::Si => f.si.len(),
+                Block::Tsd => f.tsd.len(),
+                Block::Finddd => codes.finddd.map_or(0, <[f32]>::len),
+            };
+            (b.letter().to_string(), len)
+        })
+        .collect()
+}
+
 /// How a frame's BSP descriptors become its BSP block.
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
@@ -272,6 +289,9 @@ pub struct FeatureEncoder {
     pub llc: LlcParams,
     pub encoding: BspEncoding,
     pub scaler: MinMaxScaler,
+    /// Multipliers of the scaled blocks chosen by `--tune` (absent: every block weight 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub block_weights: Option<crate::tune::BlockWeights>,
 }
 
 impl FeatureEncoder {
@@ -283,6 +303,17 @@ impl FeatureEncoder {
         settings: &CodebookSettings,
         seed: u64,
     ) -> Result<(FeatureEncoder, Samples)> {
+        let (encoder, scaled, _) = FeatureEncoder::fit_with_raw(frames, blocks, settings, seed)?;
+        Ok((encoder, scaled))
+    }
+
+    /// [`Self::fit`], also returning the fused rows before scaling.
+    pub fn fit_with_raw(
+        frames: &[&FrameRecord],
+        blocks: &BlockSet,
+        settings: &CodebookSettings,
+        seed: u64,
+    ) -> Result<(FeatureEncoder, Samples, Samples)> {
         let llc = settings.llc.clone().check()?;
         let learn = |block: Block, d: Descriptor, atoms: usize, sample: usize| {
             let wanted = blocks.contains(block);
@@ -309,8 +340,9 @@ impl FeatureEncoder {
             llc: settings.llc.clone(),
             encoding: settings.encoding,
             scaler,
+            block_weights: None,
         };
-        Ok((encoder, scaled))
+        Ok((encoder, scaled, raw))
     }
 
     /// The scaled classifier input of `frame` whose BSP code (when the blocks have one) was
@@ -324,13 +356,35 @@ impl FeatureEncoder {
         let finddd = self.local().finddd_code(frame, &llc)?;
         let codes = LocalCodes { bsp: bsp_code, finddd: finddd.as_deref() };
         let row = fuse(&self.blocks, frame, &codes);
-        self.scaler.transform(&Samples::from_rows(&[row]))
+        Ok(self.weighted(self.scaler.transform(&Samples::from_rows(&[row]))?))
     }
 
     /// The scaled classifier inputs of `frames`.
     pub fn encode(&self, frames: &[&FrameRecord]) -> Result<Samples> {
         let llc = self.llc.clone().check()?;
-        self.scaler.transform(&self.local().fused(&self.blocks, frames, &llc)?)
+        Ok(self.weighted(self.scaler.transform(&self.local().fused(
+            &self.blocks,
+            frames,
+            &llc,
+        )?)?))
+    }
+
+    /// The `(block letter, columns)` of the fused vector (`f` gives the global blocks'
+    /// lengths, the codebooks the local ones').
+    pub fn layout(&self, f: &FrameRecord) -> Vec<(String, usize)> {
+        let (b, fd) = (self.codebook.as_ref(), self.finddd_codebook.as_ref());
+        let bsp = vec![0f32; b.map_or(0, Codebook::k)];
+        let finddd = vec![0f32; fd.map_or(0, Codebook::k)];
+        let codes = LocalCodes { bsp: b.map(|_| &bsp[..]), finddd: fd.map(|_| &finddd[..]) };
+        block_layout(&self.blocks, f, &codes)
+    }
+
+    /// Scaled rows `x` multiplied by the block weights, when there are any.
+    pub fn weighted(&self, x: Samples) -> Samples {
+        match &self.block_weights {
+            Some(w) => w.apply(&x),
+            None => x,
+        }
     }
 
     fn local(&self) -> LocalCodebooks<'_> {

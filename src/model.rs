@@ -13,6 +13,7 @@ use crate::error::{Error, Result};
 use crate::fusion::{Block, BlockSet, CodebookSettings, FeatureEncoder};
 use crate::io::write_atomic;
 use crate::params::{CheckedParams, FeatureParams};
+use crate::tune::{tune, TuneChoice, TuneProblem};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -28,6 +29,10 @@ pub struct Model {
     pub encoder: FeatureEncoder,
     pub settings: ClassifierSettings,
     pub classifier: TrainedClassifier,
+    /// What `train --tune` chose (C, gamma, block weights, grid, inner accuracy); the block
+    /// weights are applied by [`FeatureEncoder`]. Absent in untuned models and older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tuning: Option<TuneChoice>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -41,7 +46,9 @@ struct Header {
 }
 
 impl Model {
-    /// Learns codebook, scaler and classifier from all `frames`.
+    /// Learns codebook, scaler and classifier from all `frames`; with `settings.tune`, first
+    /// chooses C, gamma and the block weights by an inner cross-validation on them
+    /// ([`crate::tune`]).
     pub fn train(
         frames: &[FrameRecord],
         feature_params: FeatureParams,
@@ -53,11 +60,35 @@ impl Model {
         settings.check()?;
         let (labels, y) = crate::eval::label_indices(frames.iter().map(|f| f.category.as_str()));
         let refs: Vec<&FrameRecord> = frames.iter().collect();
-        let (encoder, x) = FeatureEncoder::fit(&refs, blocks, codebook, seed)?;
+        let (mut encoder, mut x, raw) =
+            FeatureEncoder::fit_with_raw(&refs, blocks, codebook, seed)?;
         let mut settings = settings.clone();
         settings.seed = seed;
-        let classifier = settings.fit(&x, &y, labels.len())?;
-        Ok(Model { labels, feature_params, encoder, settings, classifier })
+        let mut fit_settings = settings.clone();
+        let tuning = match (&settings.tune, frames.first()) {
+            (Some(t), Some(first)) => {
+                // Every frame trains: there is no test item to keep out.
+                let (layout, none) = (encoder.layout(first), Default::default());
+                let items: Vec<&str> = frames.iter().map(|f| f.item.as_str()).collect();
+                let problem = TuneProblem {
+                    x: &raw,
+                    layout: &layout,
+                    y: &y,
+                    n_classes: labels.len(),
+                    items: &items,
+                    outer_test_items: &none,
+                };
+                let choice = tune(&problem, &settings, t, seed)?;
+                x = choice.weights.apply(&x);
+                encoder.block_weights = Some(choice.weights.clone());
+                fit_settings = choice.apply(&settings);
+                (settings.c, settings.gamma) = (fit_settings.c, fit_settings.gamma);
+                Some(choice)
+            }
+            _ => None,
+        };
+        let classifier = fit_settings.fit(&x, &y, labels.len())?;
+        Ok(Model { labels, feature_params, encoder, settings, classifier, tuning })
     }
 
     /// The checked per-frame parameters for classifying with this model: its training

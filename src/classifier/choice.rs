@@ -61,6 +61,10 @@ pub struct ClassifierSettings {
     pub trees: usize,
     /// Seed of the random forest.
     pub seed: u64,
+    /// Model selection (`--tune`): C, gamma and block weights chosen by an inner
+    /// cross-validation on the training rows ([`crate::tune`]). Absent: the settings as given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune: Option<crate::tune::TuneSettings>,
 }
 
 impl Default for ClassifierSettings {
@@ -73,6 +77,7 @@ impl Default for ClassifierSettings {
             multiclass: Multiclass::Ovo,
             trees: 2000,
             seed: 0,
+            tune: None,
         }
     }
 }
@@ -109,6 +114,15 @@ impl ClassifierSettings {
         self.svm_params(1)?;
         if self.trees == 0 {
             return Err(Error::parameter("--trees must be at least 1"));
+        }
+        if let Some(t) = &self.tune {
+            t.check()?;
+            if !matches!(self.kind, ClassifierKind::SvmRbf | ClassifierKind::SvmLinear) {
+                return Err(Error::parameter(format!(
+                    "--tune chooses SVM parameters (svm-rbf, svm-linear), not {}'s",
+                    self.kind.name()
+                )));
+            }
         }
         Ok(())
     }

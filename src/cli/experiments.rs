@@ -7,6 +7,7 @@ use crate::error::Result;
 use crate::experiments::plan::PlanAtoms;
 use crate::experiments::{run_experiments, ExperimentSettings};
 use crate::fusion::CodebookSettings;
+use crate::tune::TuneSettings;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -46,13 +47,22 @@ pub struct ExperimentsArgs {
     /// Random forest trees.
     #[arg(long, default_value_t = 2000)]
     pub trees: usize,
+    /// Tune every SVM row per split (C, gamma, block weights) by an inner cross-validation
+    /// on the split's training frames (see `eval --tune`); RF and GP rows run as given.
+    #[arg(long)]
+    pub tune: bool,
+    /// Inner folds of --tune.
+    #[arg(long, default_value_t = 3, requires = "tune")]
+    pub tune_folds: usize,
     #[command(flatten)]
     pub compute: ComputeArgs,
 }
 
 pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
     let params = load_params(a.compute.params.as_deref())?;
-    let classifier = ClassifierSettings { c: a.c, trees: a.trees, ..ClassifierSettings::default() };
+    let tune = a.tune.then(|| TuneSettings { folds: a.tune_folds, ..Default::default() });
+    let classifier =
+        ClassifierSettings { c: a.c, trees: a.trees, tune, ..ClassifierSettings::default() };
     classifier.check()?;
     let codebook = CodebookSettings {
         sample: a.codebook_sample,

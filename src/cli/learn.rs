@@ -14,6 +14,7 @@ use crate::model::Model;
 use crate::params::CheckedParams;
 use crate::pipeline::features_of_files;
 use crate::recogniser::Recogniser;
+use crate::tune::TuneSettings;
 use clap::Args;
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
@@ -65,6 +66,14 @@ pub struct LearnArgs {
     pub sigma: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Choose C, gamma and a weight per block by an inner cross-validation (by item) on the
+    /// training frames only: C = --c * 2^{-4,-2,..,6}, gamma = gamma0 * 2^{-6,-4,..,2},
+    /// weights in {0, 0.25, 0.5, 1, 1.5, 2}. SVMs only (svm-rbf, svm-linear).
+    #[arg(long)]
+    pub tune: bool,
+    /// Inner folds of --tune.
+    #[arg(long, default_value_t = 3, requires = "tune")]
+    pub tune_folds: usize,
     /// Folder of `extract --out` outputs to reuse (missing frames are computed and added).
     #[arg(long)]
     pub cache: Option<PathBuf>,
@@ -93,6 +102,7 @@ impl LearnArgs {
             multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
             trees: self.trees,
             seed: self.seed,
+            tune: self.tune.then(|| TuneSettings { folds: self.tune_folds, ..Default::default() }),
         };
         s.check()?;
         Ok(s)
@@ -233,6 +243,17 @@ pub fn train_command(a: &TrainArgs) -> Result<()> {
     let frames = a.learn.frames(&a.manifest)?;
     let model = train_model(&frames, &a.learn)?;
     model.save(&a.out)?;
+    if let Some(t) = &model.tuning {
+        let gamma = t.gamma.map_or(String::new(), |g| format!(", gamma {g}"));
+        eprintln!(
+            "clothsort train: tuned C {}{gamma}, block weights {}, inner accuracy {:.1}% \
+             (defaults {:.1}%)",
+            t.c,
+            t.weights.describe(),
+            100.0 * t.inner_accuracy,
+            100.0 * t.default_accuracy
+        );
+    }
     eprintln!(
         "clothsort train: {} frames, labels {}, {} on {}: {}",
         frames.len(),

@@ -113,13 +113,38 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
             if train.is_empty() || test.is_empty() {
                 return Err(Error::input(format!("fold {k} leaves no training or no test row")));
             }
-            let scaler = MinMaxScaler::fit(&t.x.select(&train))?;
-            let x_train = scaler.transform(&t.x.select(&train))?;
+            let raw_train = t.x.select(&train);
+            let scaler = MinMaxScaler::fit(&raw_train)?;
+            let x_train = scaler.transform(&raw_train)?;
             let x_test = scaler.transform(&t.x.select(&test))?;
             let seed = split_seed(s.seed, r, Some(k));
             let n_classes = report.labels.len();
+            let (classifier, x_train, x_test) = match &s.classifier.tune {
+                // A table's rows are its items; its columns one block.
+                Some(tune) => {
+                    let names: Vec<String> = (0..t.x.rows()).map(|i| format!("row{i}")).collect();
+                    let items: Vec<&str> = train.iter().map(|&i| names[i].as_str()).collect();
+                    let test_items = test.iter().map(|&i| names[i].as_str()).collect();
+                    let layout = [("table".to_string(), t.x.cols())];
+                    let y_train: Vec<usize> = train.iter().map(|&i| y[i]).collect();
+                    let problem = crate::tune::TuneProblem {
+                        x: &raw_train,
+                        layout: &layout,
+                        y: &y_train,
+                        n_classes,
+                        items: &items,
+                        outer_test_items: &test_items,
+                    };
+                    let c = crate::tune::tune(&problem, &s.classifier, tune, seed)?;
+                    let (xt, xv) = (c.weights.apply(&x_train), c.weights.apply(&x_test));
+                    let settings = c.apply(&s.classifier);
+                    report.tuned.push(c);
+                    (settings, xt, xv)
+                }
+                None => (s.classifier.clone(), x_train, x_test),
+            };
             let predicted =
-                run_split(&s.classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
+                run_split(&classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
             let truth: Vec<usize> = test.iter().map(|&i| y[i]).collect();
             report.add_split(r, &truth, &predicted);
             bar.inc(1);

@@ -4,6 +4,7 @@
 use crate::error::Result;
 use crate::io::write_png_rgb8;
 use crate::plot::{draw_text, text_width, GLYPH_HEIGHT};
+use crate::tune::TuneChoice;
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -20,6 +21,8 @@ pub struct EvalReport {
     repeats: Vec<(u64, u64)>,
     /// Accuracy of every split, in order.
     pub split_accuracies: Vec<f64>,
+    /// What `--tune` chose in every split, in order (empty without `--tune`).
+    pub tuned: Vec<TuneChoice>,
 }
 
 impl EvalReport {
@@ -33,6 +36,7 @@ impl EvalReport {
             confusion: vec![vec![0; n]; n],
             repeats: Vec::new(),
             split_accuracies: Vec::new(),
+            tuned: Vec::new(),
         }
     }
 
@@ -55,6 +59,7 @@ impl EvalReport {
         for (truth, predicted) in &outcome.splits {
             self.add_split(repeat, truth, predicted);
         }
+        self.tuned.extend(outcome.tuned.iter().cloned());
     }
 
     /// Accuracy of each repeat (all its folds' test rows pooled).
@@ -83,7 +88,7 @@ impl EvalReport {
 
     pub fn to_json(&self) -> Value {
         let (mean, std) = self.accuracy();
-        json!({
+        let mut v = json!({
             "accuracy_mean": mean,
             "accuracy_std": std,
             "per_class": self.labels.iter().cloned().zip(self.per_class().into_iter().map(Value::from)).collect::<serde_json::Map<_, _>>(),
@@ -94,7 +99,46 @@ impl EvalReport {
             "dims": self.dims,
             "repeat_accuracies": self.repeat_accuracies(),
             "split_accuracies": self.split_accuracies,
-        })
+        });
+        if !self.tuned.is_empty() {
+            v["tuning"] = serde_json::to_value(&self.tuned).expect("choices serialise");
+        }
+        v
+    }
+
+    /// The median and range over splits of what `--tune` chose, one line each (empty
+    /// without `--tune`).
+    pub fn tuning_summary(&self) -> String {
+        let Some(first) = self.tuned.first() else { return String::new() };
+        let stat = |v: Vec<f64>| {
+            let mut v = v;
+            v.sort_by(f64::total_cmp);
+            let median = v[v.len() / 2];
+            format!("{median:.4} [{:.4}, {:.4}]", v[0], v[v.len() - 1])
+        };
+        let of = |f: &dyn Fn(&TuneChoice) -> f64| stat(self.tuned.iter().map(f).collect());
+        let mut out = format!(
+            "tuned per split (median [min, max] over {} splits): C {}",
+            self.tuned.len(),
+            of(&|t| t.c)
+        );
+        if first.gamma.is_some() {
+            out += &format!(", gamma {}", of(&|t| t.gamma.unwrap_or(f64::NAN)));
+        }
+        out += &format!(
+            ", inner accuracy {} (defaults {})\n",
+            of(&|t| t.inner_accuracy),
+            of(&|t| t.default_accuracy)
+        );
+        if first.weights.names.len() > 1 {
+            out += "  block weights:";
+            for (b, name) in first.weights.names.iter().enumerate() {
+                out += &format!(" {name} {}", of(&|t| t.weights.weights[b]));
+            }
+            out += "\n";
+        }
+        let gamma0 = first.gamma0.map(|g| format!("{g:.4}"));
+        out + &format!("  grid: {}\n", first.settings.describe(first.c0, gamma0.as_deref()))
     }
 
     pub fn to_text(&self) -> String {
@@ -125,7 +169,7 @@ impl EvalReport {
             }
             out += "\n";
         }
-        out
+        out + &self.tuning_summary()
     }
 
     /// A heat map of the row-normalised confusion matrix: white (0) to dark blue (1), the

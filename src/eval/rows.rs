@@ -9,10 +9,11 @@ use crate::dataset::FrameRecord;
 use crate::encoding::{Codebook, LlcParams};
 use crate::error::{Error, Result};
 use crate::fusion::{
-    fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding, CodebookSettings,
-    Descriptor, LocalCodes,
+    block_layout, fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding,
+    CodebookSettings, Descriptor, LocalCodes,
 };
 use crate::scaler::MinMaxScaler;
+use crate::tune::{tune, TuneChoice, TuneProblem};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -100,6 +101,9 @@ pub struct RepeatOutcome {
     pub dims: usize,
     /// (truth, predicted) of every fold, in fold order.
     pub splits: Vec<(Vec<usize>, Vec<usize>)>,
+    /// What `--tune` chose in every fold, in fold order (empty without `--tune`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tuned: Vec<TuneChoice>,
 }
 
 /// Where [`evaluate_rows`] spent its time (seconds): learning codebooks, encoding frames, and
@@ -121,8 +125,9 @@ impl EvalTimings {
     }
 }
 
-/// One row's result on one split: input dimensions, truth, predictions, seconds taken.
-type RowSplit = (usize, Vec<usize>, Vec<usize>, f64);
+/// One row's result on one split: input dimensions, truth, predictions, seconds taken, and
+/// what tuning chose.
+type RowSplit = (usize, Vec<usize>, Vec<usize>, f64, Option<TuneChoice>);
 
 /// A codebook: descriptors, atoms, sample size. Rows with equal keys share it.
 type CodebookKey = (Descriptor, usize, usize);
@@ -263,13 +268,15 @@ impl Finished<'_> {
                     folds_fingerprint: self.folds.fingerprint(first.repeat),
                     dims: 0,
                     splits: Vec::new(),
+                    tuned: Vec::new(),
                 })
                 .collect();
             for split in &fits[self.next..self.next + k] {
                 let results = std::mem::take(&mut *lock(split));
                 for ((outcome, fit), &i) in outcomes.iter_mut().zip(results).zip(&first.active) {
-                    let (dims, truth, predicted, seconds) =
+                    let (dims, truth, predicted, seconds, tuned) =
                         fit.expect("a finished split has every row's fit")?;
+                    outcome.tuned.extend(tuned);
                     let kind = rows[i].classifier.kind.name().to_string();
                     *lock(timings).classifiers.entry(kind).or_default() += seconds;
                     outcome.dims = dims;
@@ -320,10 +327,32 @@ fn run_row(
     };
     let (raw_train, raw_test) = (fused(&s.train), fused(&s.test));
     let scaler = MinMaxScaler::fit(&raw_train)?;
-    let (x_train, x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
-    let predicted = run_split(&row.classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
+    let (mut x_train, mut x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
+    let mut classifier = row.classifier.clone();
+    let mut choice = None;
+    if let Some(t) = &row.classifier.tune {
+        let first = s.train[0];
+        let local = LocalCodes { bsp: code(first, Block::Bsp), finddd: code(first, Block::Finddd) };
+        let layout = block_layout(&row.blocks, &frames[first], &local);
+        let items: Vec<&str> = s.train.iter().map(|&f| frames[f].item.as_str()).collect();
+        let test_items: BTreeSet<&str> = s.test.iter().map(|&f| frames[f].item.as_str()).collect();
+        let y_train: Vec<usize> = s.train.iter().map(|&f| y[f]).collect();
+        let problem = TuneProblem {
+            x: &raw_train,
+            layout: &layout,
+            y: &y_train,
+            n_classes: classes,
+            items: &items,
+            outer_test_items: &test_items,
+        };
+        let c = tune(&problem, &row.classifier, t, s.seed)?;
+        (x_train, x_test) = (c.weights.apply(&x_train), c.weights.apply(&x_test));
+        classifier = c.apply(&row.classifier);
+        choice = Some(c);
+    }
+    let predicted = run_split(&classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
     let truth = s.test.iter().map(|&f| y[f]).collect();
-    Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64()))
+    Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64(), choice))
 }
 
 /// Every code the rows need for one split, for every frame: codebooks learned on the

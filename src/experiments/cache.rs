@@ -79,6 +79,7 @@ mod tests {
             folds_fingerprint: 7,
             dims: 3,
             splits: vec![(vec![0, 1], vec![1, 1])],
+            tuned: Vec::new(),
         };
         save_repeat(dir.path(), 2, &outcome).unwrap();
         assert_eq!(load_repeat(dir.path(), 2).unwrap(), Some(outcome));

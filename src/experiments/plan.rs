@@ -112,7 +112,12 @@ impl Spec {
 
     fn settings(&self, base: &RowSettings) -> RowSettings {
         let blocks: BlockSet = self.blocks.parse().expect("the plan's block sets are valid");
-        let classifier = ClassifierSettings { kind: self.classifier, ..base.classifier.clone() };
+        let mut classifier =
+            ClassifierSettings { kind: self.classifier, ..base.classifier.clone() };
+        // `--tune` chooses SVM parameters; the forest and GP rows run as given.
+        if !matches!(self.classifier, ClassifierKind::SvmRbf | ClassifierKind::SvmLinear) {
+            classifier.tune = None;
+        }
         let codebook = CodebookSettings {
             atoms: self.bsp_atoms,
             encoding: self.encoding,

@@ -209,6 +209,24 @@ fn table3(s: &ExperimentSummary) -> String {
     if !named.is_empty() {
         md += &format!("\n{}.\n", named.join(", "));
     }
+    if s.results.iter().any(|r| !r.report.tuned.is_empty()) {
+        md += &tuning_section(s);
+    }
+    md
+}
+
+/// With `--tune`: what each SVM row chose, summarised over its splits.
+fn tuning_section(s: &ExperimentSummary) -> String {
+    let mut md = String::from(
+        "\n## Tuning (`--tune`)\n\nEvery SVM row was tuned in every split by an inner \
+         cross-validation (by item) on that split's training frames only; the RF and GP rows \
+         ran as given. The BSP codebook is the split's (learned on its training frames); the \
+         scaler is refitted on each inner training part. Per row, over its splits:\n\n",
+    );
+    for r in s.results.iter().filter(|r| !r.report.tuned.is_empty()) {
+        let summary = r.report.tuning_summary().replace('\n', "\n  ");
+        md += &format!("- `{}` on `{}`: {}\n", r.id, r.sensor, summary.trim_end());
+    }
     md
 }
 

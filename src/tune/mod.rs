@@ -185,6 +185,21 @@ pub struct TuneChoice {
     pub candidates: usize,
 }
 
+impl TuneChoice {
+    /// `base` with the chosen C and gamma, no longer tuning (what trains the final model on
+    /// the rows weighted by [`Self::weights`]).
+    pub fn apply(
+        &self,
+        base: &crate::classifier::choice::ClassifierSettings,
+    ) -> crate::classifier::choice::ClassifierSettings {
+        let mut s = base.clone();
+        s.c = self.c;
+        s.gamma = self.gamma.or(base.gamma);
+        s.tune = None;
+        s
+    }
+}
+
 /// Checks an inner fold assignment of the outer training rows (`inner[r]` the inner fold of
 /// row `r`, whose item is `items[r]`): no row of any inner training or validation part may
 /// be a frame of an outer test item, and no item may be on both sides of an inner split.

@@ -173,3 +173,105 @@ fn bad_settings_are_refused() {
     assert!(TuneSettings { weights: vec![0.5, 2.0], ..Default::default() }.check().is_err());
     assert!(TuneSettings { weights: vec![1.0, -1.0], ..Default::default() }.check().is_err());
 }
+
+/// `items` items of each of 3 classes, `per_item` frames each: LBP carries the class, SI and
+/// TSD are noise.
+pub(crate) fn synthetic_frames(items: usize, per_item: usize, seed: u64) -> Vec<FrameRecord> {
+    let mut rng = SplitMix64::new(seed);
+    let mut frames = Vec::new();
+    for c in 0..3 {
+        for i in 0..items {
+            let offset = rng.next_f64();
+            for _ in 0..per_item {
+                let mut noise =
+                    |n: usize| (0..n).map(|_| rng.next_f64() as f32).collect::<Vec<f32>>();
+                let (si, tsd) = (noise(9), noise(100));
+                let lbp = (0..174)
+                    .map(|k| {
+                        ((k % 3 == c) as u8 as f64 + 0.8 * rng.next_f64() + 0.2 * offset) as f32
+                    })
+                    .collect();
+                frames.push(FrameRecord {
+                    item: format!("c{c}-i{i}"),
+                    category: format!("class{c}"),
+                    sensor: "s".into(),
+                    si,
+                    lbp,
+                    tsd,
+                    bsp: Vec::new(),
+                    finddd: Vec::new(),
+                });
+            }
+        }
+    }
+    frames
+}
+
+use crate::dataset::FrameRecord;
+use crate::fusion::{BlockSet, CodebookSettings};
+use crate::model::Model;
+
+#[test]
+fn a_tuned_model_round_trips_and_applies_its_weights() {
+    let frames = synthetic_frames(6, 3, 4);
+    let tuned = ClassifierSettings { tune: Some(TuneSettings::default()), ..Default::default() };
+    let blocks: BlockSet = "L,S,T".parse().unwrap();
+    let codebook = CodebookSettings::default();
+    let model = Model::train(&frames, Default::default(), &blocks, &codebook, &tuned, 2).unwrap();
+    let choice = model.tuning.clone().expect("a tuned model carries its choice");
+    assert_eq!(choice.weights.names, ["L", "S", "T"]);
+    assert_eq!(choice.weights.lengths, [174, 9, 100]);
+    assert_eq!(model.encoder.block_weights.as_ref(), Some(&choice.weights));
+    assert_eq!((model.settings.c, model.settings.gamma), (choice.c, choice.gamma));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.model");
+    model.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.tuning, model.tuning);
+    for f in &frames {
+        assert_eq!(back.classify(f).unwrap(), model.classify(f).unwrap());
+    }
+    // The weights are applied at classify time: the encoder's rows are the weighted ones.
+    let plain =
+        Model::train(&frames, Default::default(), &blocks, &codebook, &Default::default(), 2)
+            .unwrap();
+    assert!(plain.tuning.is_none() && plain.encoder.block_weights.is_none());
+    let (a, b) = (
+        model.encoder.encode(&[&frames[0]]).unwrap(),
+        plain.encoder.encode(&[&frames[0]]).unwrap(),
+    );
+    let mut want = b.row(0).to_vec();
+    choice.weights.apply_row(&mut want);
+    assert_eq!(a.row(0), &want[..]);
+    // An untuned model file has no tuning field and loads as before.
+    plain.save(&path).unwrap();
+    assert!(Model::load(&path).unwrap().tuning.is_none());
+    // Forests are refused at once.
+    let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..tuned };
+    let e = Model::train(&frames, Default::default(), &blocks, &codebook, &rf, 2).unwrap_err();
+    assert!(e.to_string().contains("--tune"), "{e}");
+}
+
+#[test]
+fn eval_with_tune_reports_a_choice_per_split_on_item_folds() {
+    let frames = synthetic_frames(6, 3, 8);
+    let base = crate::eval::EvalSettings {
+        blocks: "L,S,T".parse().unwrap(),
+        folds: 3,
+        repeats: 1,
+        ..Default::default()
+    };
+    let plain = crate::eval::evaluate_frames(&frames, &base, false).unwrap();
+    assert!(plain.tuned.is_empty() && !plain.to_text().contains("tuned"));
+    assert!(plain.to_json().get("tuning").is_none());
+    let mut s = base.clone();
+    s.classifier.tune = Some(TuneSettings { sweeps: 1, ..Default::default() });
+    let r = crate::eval::evaluate_frames(&frames, &s, false).unwrap();
+    assert_eq!(r.tuned.len(), 3, "one choice per split");
+    assert!(r.to_text().contains("block weights: L "), "{}", r.to_text());
+    assert_eq!(r.to_json()["tuning"].as_array().unwrap().len(), 3);
+    // 4 items per class train each outer split: 3 inner folds fit, 5 do not.
+    s.classifier.tune = Some(TuneSettings { folds: 5, ..Default::default() });
+    let e = crate::eval::evaluate_frames(&frames, &s, false).unwrap_err().to_string();
+    assert!(e.contains("--tune-folds 5"), "{e}");
+}
