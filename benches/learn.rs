@@ -1,13 +1,14 @@
 //! From features to categories: `classify` of one 640x480 frame end to end (read, every
 //! pipeline stage, LLC encoding, scaling, SVM), and SVM training on the paper's problem size
-//! (840 training frames x 539 fused features, 5 classes). `cargo bench --bench learn`.
+//! (840 training frames x 539 fused features, 5 classes), and `--tune` on that size.
+//! `cargo bench --bench learn`.
 
 use clothsort::backend::{Backend, BackendChoice};
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::classifier::svm::{fit, SvmParams};
 use clothsort::classifier::Samples;
 use clothsort::cli::classify_one;
-use clothsort::dataset::load_frames;
+use clothsort::dataset::{load_frames, FrameRecord};
 use clothsort::encoding::{bof_encode, fit_codebook, llc_encode, BofNorm, KMeansParams, LlcParams};
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::gpu::GpuEngine;
@@ -16,6 +17,7 @@ use clothsort::model::Model;
 use clothsort::params::CheckedParams;
 use clothsort::recogniser::Recogniser;
 use clothsort::synth::{synthesize, SynthParams};
+use clothsort::tune::{tune, TuneProblem, TuneSettings};
 use criterion::{criterion_group, criterion_main, Criterion};
 use kernels_ref::rng::SplitMix64;
 use std::hint::black_box;
@@ -139,5 +141,68 @@ fn encoding_gpu_vs_cpu(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, classify_frame, svm_training, encoding_gpu_vs_cpu);
+/// `--tune` on the paper's problem size: one outer split's inner CV (840 training frames x
+/// 539 fused features in the blocks B 256, L 174, S 9, T 100; 5 classes; items of 6 frames),
+/// and `train --tune` (the library's `Model::train`) on 1050 frames' L-S-T records.
+fn tuning(c: &mut Criterion) {
+    let (rows, classes) = (840, 5);
+    let layout: Vec<(String, usize)> =
+        [("B", 256), ("L", 174), ("S", 9), ("T", 100)].map(|(n, l)| (n.to_string(), l)).into();
+    let cols: usize = layout.iter().map(|(_, l)| l).sum();
+    let mut rng = SplitMix64::new(2);
+    let y: Vec<usize> = (0..rows).map(|i| (i / 6) % classes).collect();
+    let names: Vec<String> = (0..rows).map(|i| format!("item{}", i / 6)).collect();
+    let items: Vec<&str> = names.iter().map(String::as_str).collect();
+    let data: Vec<f64> = (0..rows * cols)
+        .map(|k| 0.5 * rng.next_f64() + 0.1 * ((y[k / cols] * 7 + k % cols) % 5) as f64)
+        .collect();
+    let x = Samples::new(rows, cols, data);
+    let none = Default::default();
+    let problem = TuneProblem {
+        x: &x,
+        layout: &layout,
+        y: &y,
+        n_classes: classes,
+        items: &items,
+        outer_test_items: &none,
+    };
+    let tuned = ClassifierSettings { tune: Some(TuneSettings::default()), ..Default::default() };
+    let mut g = c.benchmark_group("tune");
+    g.sample_size(10).measurement_time(Duration::from_secs(30));
+    g.bench_function("one_split_840x539_5_classes", |b| {
+        b.iter(|| black_box(tune(&problem, &tuned, &TuneSettings::default(), 1).unwrap()))
+    });
+    let frames: Vec<FrameRecord> = (0..1050)
+        .map(|i| {
+            let class = (i / 6) % classes;
+            let mut v = |n: usize| -> Vec<f32> {
+                (0..n)
+                    .map(|k| (0.5 * rng.next_f64() + 0.1 * ((class * 7 + k) % 5) as f64) as f32)
+                    .collect()
+            };
+            let (si, lbp, tsd) = (v(9), v(174), v(100));
+            FrameRecord {
+                item: format!("item{}", i / 6),
+                category: format!("class{class}"),
+                sensor: "stereo".into(),
+                si,
+                lbp,
+                tsd,
+                bsp: Vec::new(),
+                finddd: Vec::new(),
+            }
+        })
+        .collect();
+    let blocks: BlockSet = "L,S,T".parse().unwrap();
+    let codebook = CodebookSettings::default();
+    g.bench_function("train_1050_frames_lst", |b| {
+        b.iter(|| {
+            black_box(Model::train(&frames, Default::default(), &blocks, &codebook, &tuned, 0))
+                .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, classify_frame, svm_training, encoding_gpu_vs_cpu, tuning);
 criterion_main!(benches);
