@@ -123,9 +123,13 @@ fn pile_views_are_the_visible_garments_of_each_frame() {
     run("pile", &piles);
     let manifest = std::fs::read_to_string(views.join("manifest.csv")).unwrap();
     let mut lines = manifest.lines();
-    assert_eq!(lines.next(), Some("depth,mask,item,category,sensor,depth_scale_mm"));
+    assert_eq!(lines.next(), Some("depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert!(rows.len() >= 4, "{manifest}");
+    // Every view states the pile's camera: the default 58 degree lens at 160x120.
+    let cam = kernels_ref::plane::Intrinsics::default_for(160, 120);
+    let stated = [cam.fx, cam.fy, cam.cx, cam.cy].map(|v| v.to_string());
+    assert!(rows.iter().all(|r| r[6..] == stated), "{manifest}");
     let read = DepthReadOptions { depth_scale_mm: 0.1, max_pixels: 1 << 20 };
     let mut first_frame_views = 0;
     for r in &rows {
