@@ -1,13 +1,13 @@
 //! `clothsort robustness`: train-condition x test-condition accuracy matrices.
 
 use super::{jobs, load_params, ComputeArgs};
-use crate::tune::TuneSettings;
 use crate::backend::Backend;
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
 use crate::error::Result;
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::robustness::{run_robustness, RobustnessSettings};
+use crate::tune::TuneSettings;
 use clap::Args;
 use std::path::PathBuf;
 

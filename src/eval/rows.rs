@@ -13,7 +13,7 @@ use crate::fusion::{
     CodebookSettings, Descriptor, LocalCodes,
 };
 use crate::scaler::MinMaxScaler;
-use crate::tune::{tune, TuneChoice, TuneProblem};
+use crate::tune::{tuned_split, TuneChoice, TuneProblem, TunedSplit};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -327,29 +327,23 @@ fn run_row(
     };
     let (raw_train, raw_test) = (fused(&s.train), fused(&s.test));
     let scaler = MinMaxScaler::fit(&raw_train)?;
-    let (mut x_train, mut x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
-    let mut classifier = row.classifier.clone();
-    let mut choice = None;
-    if let Some(t) = &row.classifier.tune {
-        let first = s.train[0];
-        let local = LocalCodes { bsp: code(first, Block::Bsp), finddd: code(first, Block::Finddd) };
-        let layout = block_layout(&row.blocks, &frames[first], &local);
-        let items: Vec<&str> = s.train.iter().map(|&f| frames[f].item.as_str()).collect();
-        let test_items: BTreeSet<&str> = s.test.iter().map(|&f| frames[f].item.as_str()).collect();
-        let y_train: Vec<usize> = s.train.iter().map(|&f| y[f]).collect();
-        let problem = TuneProblem {
-            x: &raw_train,
-            layout: &layout,
-            y: &y_train,
-            n_classes: classes,
-            items: &items,
-            outer_test_items: &test_items,
-        };
-        let c = tune(&problem, &row.classifier, t, s.seed)?;
-        (x_train, x_test) = (c.weights.apply(&x_train), c.weights.apply(&x_test));
-        classifier = c.apply(&row.classifier);
-        choice = Some(c);
-    }
+    let (x_train, x_test) = (scaler.transform(&raw_train)?, scaler.transform(&raw_test)?);
+    let first = s.train[0];
+    let local = LocalCodes { bsp: code(first, Block::Bsp), finddd: code(first, Block::Finddd) };
+    let layout = block_layout(&row.blocks, &frames[first], &local);
+    let items: Vec<&str> = s.train.iter().map(|&f| frames[f].item.as_str()).collect();
+    let test_items: BTreeSet<&str> = s.test.iter().map(|&f| frames[f].item.as_str()).collect();
+    let y_train: Vec<usize> = s.train.iter().map(|&f| y[f]).collect();
+    let problem = TuneProblem {
+        x: &raw_train,
+        layout: &layout,
+        y: &y_train,
+        n_classes: classes,
+        items: &items,
+        outer_test_items: &test_items,
+    };
+    let TunedSplit { classifier, x_train, x_test, choice } =
+        tuned_split(&row.classifier, &problem, s.seed, (x_train, x_test))?;
     let predicted = run_split(&classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
     let truth = s.test.iter().map(|&f| y[f]).collect();
     Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64(), choice))

@@ -30,15 +30,17 @@ use crate::encoding::CheckedLlcParams;
 use crate::error::{Error, Result};
 use crate::eval::{label_indices, run_split, split_seed, EvalReport, SharedFolds};
 use crate::fusion::{
-    fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding, CodebookSettings,
-    Descriptor, LocalCodes,
+    block_layout, fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding,
+    CodebookSettings, Descriptor, LocalCodes,
 };
 use crate::io::Manifest;
 use crate::params::CheckedParams;
 use crate::progress::progress_bar;
 use crate::scaler::MinMaxScaler;
+use crate::tune::{tuned_split, TuneProblem};
 use cache::TaskOutcome;
 use rayon::prelude::*;
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -354,8 +356,30 @@ impl Context<'_> {
                 let scaler = MinMaxScaler::fit(&raw_train)?;
                 let x_train = scaler.transform(&raw_train)?;
                 let x_test = scaler.transform(&raw_test)?;
-                let xy = (&x_train, &training[..]);
-                let predicted = run_split(&s.classifier, seed, xy, &x_test, self.y, self.classes)?;
+                let frame = |p: usize| &self.frames[encoded[p]];
+                let local = LocalCodes {
+                    bsp: bsp.as_ref().map(|v: &Vec<Vec<f32>>| &v[0][..]),
+                    finddd: finddd.as_ref().map(|v: &Vec<Vec<f32>>| &v[0][..]),
+                };
+                let layout = block_layout(set, frame(0), &local);
+                let items: Vec<&str> =
+                    training.iter().map(|&f| self.frames[f].item.as_str()).collect();
+                let test_items: BTreeSet<&str> =
+                    split.test.iter().flatten().map(|&f| self.frames[f].item.as_str()).collect();
+                let y_train: Vec<usize> = training.iter().map(|&f| self.y[f]).collect();
+                let problem = TuneProblem {
+                    x: &raw_train,
+                    layout: &layout,
+                    y: &y_train,
+                    n_classes: self.classes,
+                    items: &items,
+                    outer_test_items: &test_items,
+                };
+                let tuned = tuned_split(&s.classifier, &problem, seed, (x_train, x_test))?;
+                let (x_train, x_test) = (&tuned.x_train, &tuned.x_test);
+                let xy = (x_train, &training[..]);
+                let predicted =
+                    run_split(&tuned.classifier, seed, xy, x_test, self.y, self.classes)?;
                 Ok((set.name(), x_train.cols(), predicted))
             })
             .collect::<Result<_>>()?;

@@ -200,6 +200,38 @@ impl TuneChoice {
     }
 }
 
+/// One outer split's classifier with `classifier.tune` applied: when it asks for tuning, the
+/// inner cross-validation on `problem` (the split's raw training rows) chooses C, gamma and
+/// block weights, which then weight the scaled `x_train` and `x_test`; otherwise they pass
+/// through as they are. Shared by `eval`'s rows and `robustness`, so both tune alike.
+pub fn tuned_split(
+    classifier: &crate::classifier::choice::ClassifierSettings,
+    problem: &TuneProblem,
+    seed: u64,
+    (x_train, x_test): (crate::classifier::Samples, crate::classifier::Samples),
+) -> Result<TunedSplit> {
+    match &classifier.tune {
+        None => Ok(TunedSplit { classifier: classifier.clone(), x_train, x_test, choice: None }),
+        Some(t) => {
+            let c = tune(problem, classifier, t, seed)?;
+            Ok(TunedSplit {
+                classifier: c.apply(classifier),
+                x_train: c.weights.apply(&x_train),
+                x_test: c.weights.apply(&x_test),
+                choice: Some(c),
+            })
+        }
+    }
+}
+
+/// What [`tuned_split`] gives: the settings to fit, the (weighted) rows, and the choice.
+pub struct TunedSplit {
+    pub classifier: crate::classifier::choice::ClassifierSettings,
+    pub x_train: crate::classifier::Samples,
+    pub x_test: crate::classifier::Samples,
+    pub choice: Option<TuneChoice>,
+}
+
 /// Checks an inner fold assignment of the outer training rows (`inner[r]` the inner fold of
 /// row `r`, whose item is `items[r]`): no row of any inner training or validation part may
 /// be a frame of an outer test item, and no item may be on both sides of an inner split.
