@@ -3,11 +3,11 @@
 use super::{jobs, ComputeArgs};
 use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
+use crate::cli::learn::TuneArgs;
 use crate::error::Result;
 use crate::experiments::plan::PlanAtoms;
 use crate::experiments::{run_experiments, ExperimentSettings};
 use crate::fusion::CodebookSettings;
-use crate::tune::TuneSettings;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -47,20 +47,15 @@ pub struct ExperimentsArgs {
     /// Random forest trees.
     #[arg(long, default_value_t = 2000)]
     pub trees: usize,
-    /// Tune every SVM row per split (C, gamma, block weights) by an inner cross-validation
-    /// on the split's training frames (see `eval --tune`); RF and GP rows run as given.
-    #[arg(long)]
-    pub tune: bool,
-    /// Inner folds of --tune.
-    #[arg(long, default_value_t = 3, requires = "tune")]
-    pub tune_folds: usize,
+    #[command(flatten)]
+    pub tuning: TuneArgs,
     #[command(flatten)]
     pub compute: ComputeArgs,
 }
 
 pub fn experiments_command(a: &ExperimentsArgs) -> Result<()> {
     let params = a.compute.params()?;
-    let tune = a.tune.then(|| TuneSettings { folds: a.tune_folds, ..Default::default() });
+    let tune = a.tuning.settings();
     let classifier =
         ClassifierSettings { c: a.c, trees: a.trees, tune, ..ClassifierSettings::default() };
     classifier.check()?;

@@ -22,6 +22,27 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// What the learning commands share: blocks, classifier, codebook, where features live.
+/// `--tune [--tune-folds N]`, shared by `eval`, `train`, `experiments` and `robustness`.
+#[derive(Args, Debug, Clone)]
+pub struct TuneArgs {
+    /// Choose C, gamma and a weight per block by an inner cross-validation (by item) on the
+    /// training frames only: C = --c * 2^{-4,-2,..,6}, gamma = gamma0 * 2^{-6,-4,..,2},
+    /// weights in {0, 0.25, 0.5, 1, 1.5, 2}. SVMs only (svm-rbf, svm-linear); in
+    /// `experiments` the RF and GP rows run as given.
+    #[arg(long)]
+    pub tune: bool,
+    /// Inner folds of --tune.
+    #[arg(long, default_value_t = 3, requires = "tune")]
+    pub tune_folds: usize,
+}
+
+impl TuneArgs {
+    /// The tuning asked for, if any.
+    pub fn settings(&self) -> Option<TuneSettings> {
+        self.tune.then(|| TuneSettings { folds: self.tune_folds, ..Default::default() })
+    }
+}
+
 #[derive(Args, Debug, Clone)]
 pub struct LearnArgs {
     /// Blocks to fuse, any of B (BSP+LLC), L (LBP), S (shape index), T (TSD) and F (the
@@ -67,14 +88,8 @@ pub struct LearnArgs {
     pub sigma: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Choose C, gamma and a weight per block by an inner cross-validation (by item) on the
-    /// training frames only: C = --c * 2^{-4,-2,..,6}, gamma = gamma0 * 2^{-6,-4,..,2},
-    /// weights in {0, 0.25, 0.5, 1, 1.5, 2}. SVMs only (svm-rbf, svm-linear).
-    #[arg(long)]
-    pub tune: bool,
-    /// Inner folds of --tune.
-    #[arg(long, default_value_t = 3, requires = "tune")]
-    pub tune_folds: usize,
+    #[command(flatten)]
+    pub tuning: TuneArgs,
     /// Folder of `extract --out` outputs to reuse (missing frames are computed and added).
     #[arg(long)]
     pub cache: Option<PathBuf>,
@@ -103,7 +118,7 @@ impl LearnArgs {
             multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
             trees: self.trees,
             seed: self.seed,
-            tune: self.tune.then(|| TuneSettings { folds: self.tune_folds, ..Default::default() }),
+            tune: self.tuning.settings(),
         };
         s.check()?;
         Ok(s)

@@ -4,10 +4,10 @@ use super::{jobs, load_params, ComputeArgs};
 use crate::backend::Backend;
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
 use crate::classifier::svm::Multiclass;
+use crate::cli::learn::TuneArgs;
 use crate::error::Result;
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::robustness::{run_robustness, RobustnessSettings};
-use crate::tune::TuneSettings;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -61,14 +61,8 @@ pub struct RobustnessArgs {
     /// Descriptors sampled to learn each FINDDD codebook.
     #[arg(long, default_value_t = crate::fusion::FINDDD_SAMPLE)]
     pub finddd_codebook_sample: usize,
-    /// Tune every SVM cell's classifier per (repeat, split, train condition): C, gamma and
-    /// block weights by an inner cross-validation on the train condition's training frames
-    /// (see `eval --tune`).
-    #[arg(long)]
-    pub tune: bool,
-    /// Inner folds of --tune.
-    #[arg(long, default_value_t = 3, requires = "tune")]
-    pub tune_folds: usize,
+    #[command(flatten)]
+    pub tuning: TuneArgs,
     #[command(flatten)]
     pub compute: ComputeArgs,
 }
@@ -83,7 +77,7 @@ impl RobustnessArgs {
             multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
             trees: self.trees,
             seed: self.seed,
-            tune: self.tune.then(|| TuneSettings { folds: self.tune_folds, ..Default::default() }),
+            tune: self.tuning.settings(),
         };
         let codebook = CodebookSettings {
             atoms: self.codebook_size,
