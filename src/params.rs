@@ -193,11 +193,11 @@ mod tests {
     fn lbp_tolerance_and_first_level_are_read_and_checked() {
         let p: FeatureParams =
             toml::from_str("[lbp]\ntolerance_mm = 0.25\nfirst_level = 1\n").unwrap();
-        assert_eq!((p.lbp.levels, p.lbp.tolerance_mm, p.lbp.first_level), (3, 0.25, 1));
+        assert_eq!((p.lbp.levels, p.lbp.tolerance_mm, p.lbp.first_level), (4, 0.25, 1));
         assert!(p.check().is_ok());
         let p: FeatureParams = toml::from_str("[lbp]\nlevels = 2\n").unwrap();
-        assert_eq!((p.lbp.tolerance_mm, p.lbp.first_level), (0.0, 0));
-        for bad in ["tolerance_mm = -0.5", "tolerance_mm = 101.0", "first_level = 6"] {
+        assert_eq!((p.lbp.tolerance_mm, p.lbp.first_level), (0.05, 0));
+        for bad in ["tolerance_mm = -0.5", "tolerance_mm = 101.0", "first_level = 5"] {
             let p: FeatureParams = toml::from_str(&format!("[lbp]\n{bad}\n")).unwrap();
             let e = p.check().unwrap_err().to_string();
             assert!(e.contains("lbp."), "{bad}: {e}");

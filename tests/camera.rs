@@ -54,7 +54,19 @@ fn synth(dir: &Path, w: usize, h: usize) -> PathBuf {
         "--seed",
         "1",
     ]);
-    out.join("manifest.csv")
+    let manifest = out.join("manifest.csv");
+    strip_camera_columns(&manifest);
+    manifest
+}
+
+/// The generator states its camera (`fx,fy,cx,cy`); these tests are about frames whose camera
+/// nobody stated, so the columns go (paths hold no commas).
+fn strip_camera_columns(manifest: &Path) {
+    let text = std::fs::read_to_string(manifest).unwrap();
+    assert!(text.starts_with("depth,mask,item,category,sensor,depth_scale_mm,fx,fy,cx,cy\n"));
+    let kept: Vec<String> =
+        text.lines().map(|l| l.split(',').take(6).collect::<Vec<_>>().join(",")).collect();
+    std::fs::write(manifest, kept.join("\n") + "\n").unwrap();
 }
 
 /// Every frame JSON of an `extract --out` folder, in key order.

@@ -268,7 +268,7 @@ impl LbpParams {
     ///
     /// ```
     /// use kernels_ref::lbp::LbpParams;
-    /// assert_eq!(LbpParams { first_level: 1, ..LbpParams::default() }.pyramid_levels(), 4);
+    /// assert_eq!(LbpParams { first_level: 1, levels: 3, ..LbpParams::default() }.pyramid_levels(), 4);
     /// ```
     pub fn pyramid_levels(&self) -> usize {
         self.first_level.saturating_add(self.levels)

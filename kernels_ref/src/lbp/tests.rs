@@ -310,7 +310,7 @@ fn first_level_reads_the_levels_above_it() {
     let images = gaussian_pyramid(&img, 4);
     let masks = mask_pyramid(&mask, 4);
     for t in [0.0, 0.25] {
-        let p = LbpParams { tolerance_mm: t, first_level: 1, ..LbpParams::default() };
+        let p = LbpParams { tolerance_mm: t, first_level: 1, levels: 3, ..LbpParams::default() };
         p.validate().unwrap();
         let f = lbp_features(&img, &mask, &p);
         assert_eq!(f.len(), 3 * LBP_BINS);
@@ -322,7 +322,7 @@ fn first_level_reads_the_levels_above_it() {
             assert_eq!(&f[k * LBP_BINS..(k + 1) * LBP_BINS], &want[..], "t {t} level {level}");
         }
         // The default reads level 0 first, which differs here.
-        let p0 = LbpParams { tolerance_mm: t, ..LbpParams::default() };
+        let p0 = LbpParams { tolerance_mm: t, levels: 3, ..LbpParams::default() };
         assert_ne!(lbp_features(&img, &mask, &p0)[..LBP_BINS], f[..LBP_BINS]);
         assert_eq!(lbp_features(&img, &mask, &p0)[LBP_BINS..], f[..2 * LBP_BINS]);
     }
@@ -334,12 +334,12 @@ fn tolerance_applies_at_every_level() {
     // blurred levels only shrink them, so every level becomes flat with t = 0.5.
     let img = Grid::from_fn(32, 32, |x, y| ((x + 2 * y) % 3) as f32 * 0.1);
     let mask = Grid::new(32, 32, true);
-    let strict = lbp_features(&img, &mask, &LbpParams::default());
+    let paper = LbpParams { levels: 3, tolerance_mm: 0.0, ..LbpParams::default() };
+    let strict = lbp_features(&img, &mask, &paper);
     for level in 0..3 {
         assert!(strict[level * LBP_BINS + 56] < 1.0, "ripples give non-flat codes at {level}");
     }
-    let tolerant =
-        lbp_features(&img, &mask, &LbpParams { tolerance_mm: 0.5, ..LbpParams::default() });
+    let tolerant = lbp_features(&img, &mask, &LbpParams { tolerance_mm: 0.5, ..paper });
     for level in 0..3 {
         assert_eq!(tolerant[level * LBP_BINS + 56], 1.0, "level {level} is flat");
     }
