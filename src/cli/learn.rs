@@ -22,6 +22,43 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// What the learning commands share: blocks, classifier, codebook, where features live.
+/// The classifier and its options, shared by `eval`, `train` and `robustness`.
+#[derive(Args, Debug, Clone)]
+pub struct ClassifierArgs {
+    /// svm-rbf, svm-linear, rf, gp-rbf or gp-linear.
+    #[arg(long, default_value = "svm-rbf")]
+    pub classifier: ClassifierKind,
+    /// SVM cost.
+    #[arg(long, default_value_t = 10.0)]
+    pub c: f64,
+    /// RBF SVM gamma (default 10 / feature dimensions, the paper's).
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    /// Multi-class SVM: ovo (libsvm) or ovr (the paper's text).
+    #[arg(long, default_value = "ovo", value_parser = ["ovo", "ovr"])]
+    pub multiclass: String,
+    /// Random forest trees.
+    #[arg(long, default_value_t = 2000)]
+    pub trees: usize,
+    #[command(flatten)]
+    pub tuning: TuneArgs,
+}
+
+impl ClassifierArgs {
+    /// The settings these options name, with `seed` (not yet checked).
+    pub fn settings(&self, seed: u64) -> ClassifierSettings {
+        ClassifierSettings {
+            kind: self.classifier,
+            c: self.c,
+            gamma: self.gamma,
+            multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
+            trees: self.trees,
+            seed,
+            tune: self.tuning.settings(),
+        }
+    }
+}
+
 /// `--tune [--tune-folds N]`, shared by `eval`, `train`, `experiments` and `robustness`.
 #[derive(Args, Debug, Clone)]
 pub struct TuneArgs {
@@ -49,21 +86,8 @@ pub struct LearnArgs {
     /// FINDDD baseline's bag of features).
     #[arg(long, default_value = "B,L,S,T")]
     pub blocks: BlockSet,
-    /// svm-rbf, svm-linear, rf, gp-rbf or gp-linear.
-    #[arg(long, default_value = "svm-rbf")]
-    pub classifier: ClassifierKind,
-    /// SVM cost.
-    #[arg(long, default_value_t = 10.0)]
-    pub c: f64,
-    /// RBF SVM gamma (default 10 / feature dimensions, the paper's).
-    #[arg(long)]
-    pub gamma: Option<f64>,
-    /// Multi-class SVM: ovo (libsvm) or ovr (the paper's text).
-    #[arg(long, default_value = "ovo", value_parser = ["ovo", "ovr"])]
-    pub multiclass: String,
-    /// Random forest trees.
-    #[arg(long, default_value_t = 2000)]
-    pub trees: usize,
+    #[command(flatten)]
+    pub model: ClassifierArgs,
     /// Codebook atoms (K).
     #[arg(long, default_value_t = 256)]
     pub codebook_size: usize,
@@ -88,8 +112,6 @@ pub struct LearnArgs {
     pub sigma: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[command(flatten)]
-    pub tuning: TuneArgs,
     /// Folder of `extract --out` outputs to reuse (missing frames are computed and added).
     #[arg(long)]
     pub cache: Option<PathBuf>,
@@ -111,15 +133,7 @@ impl LearnArgs {
     }
 
     pub fn classifier_settings(&self) -> Result<ClassifierSettings> {
-        let s = ClassifierSettings {
-            kind: self.classifier,
-            c: self.c,
-            gamma: self.gamma,
-            multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
-            trees: self.trees,
-            seed: self.seed,
-            tune: self.tuning.settings(),
-        };
+        let s = self.model.settings(self.seed);
         s.check()?;
         Ok(s)
     }

@@ -2,9 +2,7 @@
 
 use super::{jobs, load_params, ComputeArgs};
 use crate::backend::Backend;
-use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
-use crate::classifier::svm::Multiclass;
-use crate::cli::learn::TuneArgs;
+use crate::cli::learn::ClassifierArgs;
 use crate::error::Result;
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::robustness::{run_robustness, RobustnessSettings};
@@ -34,21 +32,8 @@ pub struct RobustnessArgs {
     pub repeats: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// svm-rbf, svm-linear, rf, gp-rbf or gp-linear.
-    #[arg(long, default_value = "svm-rbf")]
-    pub classifier: ClassifierKind,
-    /// SVM cost.
-    #[arg(long, default_value_t = 10.0)]
-    pub c: f64,
-    /// RBF SVM gamma (default 10 / feature dimensions, the paper's).
-    #[arg(long)]
-    pub gamma: Option<f64>,
-    /// Multi-class SVM: ovo (libsvm) or ovr (the paper's text).
-    #[arg(long, default_value = "ovo", value_parser = ["ovo", "ovr"])]
-    pub multiclass: String,
-    /// Random forest trees.
-    #[arg(long, default_value_t = 2000)]
-    pub trees: usize,
+    #[command(flatten)]
+    pub model: ClassifierArgs,
     /// BSP codebook atoms (K).
     #[arg(long, default_value_t = 256)]
     pub codebook_size: usize,
@@ -62,23 +47,13 @@ pub struct RobustnessArgs {
     #[arg(long, default_value_t = crate::fusion::FINDDD_SAMPLE)]
     pub finddd_codebook_sample: usize,
     #[command(flatten)]
-    pub tuning: TuneArgs,
-    #[command(flatten)]
     pub compute: ComputeArgs,
 }
 
 impl RobustnessArgs {
     /// The settings, checked.
     pub fn settings(&self) -> Result<RobustnessSettings> {
-        let classifier = ClassifierSettings {
-            kind: self.classifier,
-            c: self.c,
-            gamma: self.gamma,
-            multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
-            trees: self.trees,
-            seed: self.seed,
-            tune: self.tuning.settings(),
-        };
+        let classifier = self.model.settings(self.seed);
         let codebook = CodebookSettings {
             atoms: self.codebook_size,
             sample: self.codebook_sample,
