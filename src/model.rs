@@ -131,15 +131,22 @@ impl Model {
                     outer_test_items: &none,
                 };
                 let choice = tune(&problem, &settings, t, seed)?;
-                x = choice.weights.apply(&x);
-                encoder.block_weights = Some(choice.weights.clone());
+                if crate::tune::TuneChoice::weights_rows(&settings) {
+                    x = choice.weights.apply(&x);
+                    encoder.block_weights = Some(choice.weights.clone());
+                }
                 fit_settings = choice.apply(&settings);
                 (settings.c, settings.gamma) = (fit_settings.c, fit_settings.gamma);
+                settings.fusion = fit_settings.fusion.clone();
                 Some(choice)
             }
             _ => None,
         };
-        let classifier = fit_settings.fit(&x, &y, labels.len())?;
+        let lengths: Vec<usize> = match frames.first() {
+            Some(first) => encoder.layout(first).iter().map(|(_, l)| *l).collect(),
+            None => vec![x.cols()],
+        };
+        let classifier = fit_settings.fit(&x, &lengths, &y, labels.len())?;
         let pixel_mm: Vec<f64> = frames.iter().map(|f| f.pixel_mm).collect();
         let pixel_footprint = PixelFootprint::of(&pixel_mm);
         Ok(Model { labels, feature_params, encoder, settings, classifier, pixel_footprint, tuning })

@@ -46,6 +46,9 @@ pub struct FrameFeatures {
     pub bsp: Vec<[f32; 25]>,
     /// FINDDD descriptors of the baseline, [`FINDDD_DIMS`] values each.
     pub finddd: Vec<[f32; FINDDD_DIMS]>,
+    /// Whether the FINDDD stage ran ([`CheckedParams::computes_finddd`]); when not,
+    /// `finddd` is empty.
+    pub finddd_computed: bool,
     pub ridge_pixels: usize,
     pub contour_pixels: usize,
     pub tsd_pairs: usize,
@@ -272,6 +275,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
         window.uncropped(x0, y0, w, h)
     });
     FrameFeatures {
+        finddd_computed: p.computes_finddd(),
         width: w,
         height: h,
         camera: d.camera,

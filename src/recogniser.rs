@@ -2,11 +2,13 @@
 //!
 //! On a GPU backend the codebook and the SVM's support vectors go to the device once, when
 //! the recogniser is made; each frame's BSP encoding (LLC or BoF) and its SVM kernel values
-//! then run on the device. Random forests and GPs, and the min-max scaling, stay on the CPU
+//! then run on the device (for the averaged kernels, one upload and one kernel pass per
+//! block, combined on the host). Random forests and GPs, and the min-max scaling, stay on the CPU
 //! (a few microseconds per frame).
 
 use crate::backend::Backend;
 use crate::classifier::choice::TrainedClassifier;
+use crate::classifier::svm::{BlockRbfSvm, Kernel};
 use crate::classifier::{argmax, Classifier};
 use crate::dataset::FrameRecord;
 use crate::encoding::{BofNorm, CheckedLlcParams};
@@ -14,6 +16,7 @@ use crate::error::Result;
 use crate::fusion::BspEncoding;
 use crate::gpu::{GpuCodebook, GpuEngine, GpuSupportVectors, GPU_MAX_NEIGHBOURS};
 use crate::model::Model;
+use std::ops::Range;
 
 /// A [`Model`] with what its backend keeps for it.
 pub struct Recogniser {
@@ -21,7 +24,37 @@ pub struct Recogniser {
     backend: Backend,
     llc: CheckedLlcParams,
     codebook: Option<GpuCodebook>,
-    support_vectors: Option<GpuSupportVectors>,
+    support_vectors: Option<DeviceSvm>,
+}
+
+/// An SVM's support vectors on the device.
+enum DeviceSvm {
+    /// One kernel over every column.
+    Whole(GpuSupportVectors),
+    /// The averaged kernels: each block's columns with its own width (`None` for a block of
+    /// weight 0).
+    Blocks(Vec<Option<(Range<usize>, GpuSupportVectors)>>),
+}
+
+impl DeviceSvm {
+    fn upload_blocks(engine: &GpuEngine, svm: &BlockRbfSvm) -> Result<DeviceSvm> {
+        let kernel = svm.kernel();
+        let mut blocks = Vec::new();
+        for ((range, &gamma), &w) in
+            kernel.ranges().into_iter().zip(svm.gammas()).zip(&kernel.weights)
+        {
+            if w <= 0.0 {
+                blocks.push(None);
+                continue;
+            }
+            let vectors: Vec<f64> = (0..svm.n_support_vectors())
+                .flat_map(|s| svm.support_vector(s)[range.clone()].to_vec())
+                .collect();
+            let svs = engine.upload_support_vectors(Kernel::rbf(gamma), range.len(), &vectors)?;
+            blocks.push(Some((range, svs)));
+        }
+        Ok(DeviceSvm::Blocks(blocks))
+    }
 }
 
 impl Recogniser {
@@ -37,8 +70,14 @@ impl Recogniser {
                     codebook = Some(engine.upload_codebook(cb)?);
                 }
             }
-            if let TrainedClassifier::Svm(svm) = &model.classifier {
-                support_vectors = Some(engine.upload_svm_model(svm)?);
+            match &model.classifier {
+                TrainedClassifier::Svm(svm) => {
+                    support_vectors = Some(DeviceSvm::Whole(engine.upload_svm_model(svm)?));
+                }
+                TrainedClassifier::BlockSvm(svm) => {
+                    support_vectors = Some(DeviceSvm::upload_blocks(engine, svm)?);
+                }
+                _ => {}
             }
         }
         Ok(Recogniser { model, backend, llc, codebook, support_vectors })
@@ -66,11 +105,22 @@ impl Recogniser {
             }
             _ => encoder.encode(&[frame])?,
         };
+        let x = x.row(0);
         let scores = match (&self.model.classifier, self.backend.engine(), &self.support_vectors) {
-            (TrainedClassifier::Svm(svm), Some(engine), Some(svs)) => {
-                svm.scores_from_kernel(&kernel_values(engine, svs, x.row(0))?)
+            (TrainedClassifier::Svm(svm), Some(engine), Some(DeviceSvm::Whole(svs))) => {
+                svm.scores_from_kernel(&kernel_values(engine, svs, x)?)
             }
-            (classifier, _, _) => classifier.scores(x.row(0)),
+            (TrainedClassifier::BlockSvm(svm), Some(engine), Some(DeviceSvm::Blocks(blocks))) => {
+                let per_block: Vec<Vec<f64>> = blocks
+                    .iter()
+                    .map(|b| match b {
+                        Some((range, svs)) => kernel_values(engine, svs, &x[range.clone()]),
+                        None => Ok(Vec::new()),
+                    })
+                    .collect::<Result<_>>()?;
+                svm.scores_from_block_kernels(&per_block)
+            }
+            (classifier, _, _) => classifier.scores(x),
         };
         let best = argmax(&scores);
         Ok((self.model.labels[best].clone(), scores))

@@ -42,7 +42,11 @@ pub fn features_json(f: &FrameFeatures, adapter: Option<&str>) -> Value {
             "tsd": f.blocks.tsd,
         },
         "bsp": { "count": f.bsp.len(), "dims": 25 },
-        "finddd": { "count": f.finddd.len(), "dims": kernels_ref::finddd::FINDDD_DIMS },
+        "finddd": {
+            "computed": f.finddd_computed,
+            "count": f.finddd.len(),
+            "dims": kernels_ref::finddd::FINDDD_DIMS,
+        },
         "ridge_pixels": f.ridge_pixels,
         "contour_pixels": f.contour_pixels,
         "tsd_pairs": f.tsd_pairs,

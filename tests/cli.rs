@@ -80,6 +80,16 @@ fn features_prints_one_json_object() {
     let timings = v["timings_ms"].as_object().expect("timings_ms is an object");
     assert!(timings.contains_key("height_map") && timings.contains_key("bsp"));
     assert!(timings.values().all(|ms| ms.as_f64().is_some_and(|t| t >= 0.0)));
+    // The FINDDD baseline only when asked for; nothing else changes.
+    assert_eq!(v["finddd"]["computed"], false);
+    assert_eq!(v["finddd"]["count"], 0);
+    let with = json_of(&clothsort(&["features", POLO, "--finddd"]));
+    assert_eq!(with["finddd"]["computed"], true);
+    assert!(with["finddd"]["count"].as_u64().unwrap() > 0);
+    assert_eq!(with["finddd"]["dims"], 208);
+    for key in ["blocks", "bsp", "plane", "ridge_pixels", "tsd_pairs"] {
+        assert_eq!(with[key], v[key], "{key}");
+    }
 }
 
 /// Parses a `.npy` v1/v2 header: (descr, shape).

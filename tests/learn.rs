@@ -191,30 +191,36 @@ fn gpu_recogniser_classifies_like_the_cpu() {
     let dir = tempfile::tempdir().unwrap();
     let (_, frames) = tiny_dataset(dir.path());
     let refs: Vec<&FrameRecord> = frames.iter().collect();
+    use clothsort::classifier::choice::Fusion;
+    // The averaged kernels (one device pass per block), the paper's concatenation (one pass),
+    // the linear SVM and a forest (scores on the CPU).
     let settings = [
-        (ClassifierKind::SvmRbf, BspEncoding::Llc),
-        (ClassifierKind::SvmLinear, BspEncoding::Bof),
-        (ClassifierKind::Rf, BspEncoding::Llc),
+        (ClassifierKind::SvmRbf, Fusion::average(), BspEncoding::Llc),
+        (ClassifierKind::SvmRbf, Fusion::Concatenate, BspEncoding::Llc),
+        (ClassifierKind::SvmLinear, Fusion::average(), BspEncoding::Bof),
+        (ClassifierKind::Rf, Fusion::average(), BspEncoding::Llc),
     ];
-    for (kind, encoding) in settings {
-        let classifier = ClassifierSettings { kind, trees: 50, ..ClassifierSettings::default() };
+    for (kind, fusion, encoding) in settings {
+        let classifier =
+            ClassifierSettings { kind, fusion, trees: 50, ..ClassifierSettings::default() };
         let codebook = CodebookSettings { encoding, ..small_codebook() };
         let model =
             Model::train(&frames, Default::default(), &BlockSet::all(), &codebook, &classifier, 0)
                 .unwrap();
         let on_cpu = Recogniser::new(model.clone(), Backend::cpu()).unwrap();
         let on_gpu = Recogniser::new(model, gpu.clone()).unwrap();
-        let mut same = 0;
+        let (mut same, mut equal_scores) = (0, 0);
         for f in &refs {
             let (c, cs) = on_cpu.classify(f).unwrap();
             let (g, gs) = on_gpu.classify(f).unwrap();
             same += (c == g) as usize;
             let worst = cs.iter().zip(&gs).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            // Scores are votes (OvO SVM) or tree fractions: equal unless a decision value
-            // sits within f32 rounding of zero.
-            assert!(worst <= 1e-6 || c == g, "{kind:?}: scores {cs:?} vs {gs:?}");
+            equal_scores += (worst <= 1e-6) as usize;
         }
-        println!("{kind:?} {encoding:?}: {same}/{} frames the same category", refs.len());
-        assert_eq!(same, refs.len(), "{kind:?} {encoding:?}");
+        println!("{kind:?} {fusion:?} {encoding:?}: {same}/{} frames the same", refs.len());
+        // Scores are votes (OvO SVM) or tree fractions: equal unless a decision value sits
+        // within f32 rounding of zero, which one frame in the set may do, not more.
+        assert!(equal_scores + 1 >= refs.len(), "{kind:?} {fusion:?}: {equal_scores} equal");
+        assert_eq!(same, refs.len(), "{kind:?} {fusion:?} {encoding:?}");
     }
 }

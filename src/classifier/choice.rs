@@ -3,7 +3,7 @@
 
 use super::forest::{self, MaxFeatures, RandomForest, RandomForestParams};
 use super::gp::{self, GpClassifier, GpKernel, GpParams};
-use super::svm::{self, Kernel, Multiclass, SvmModel, SvmParams};
+use super::svm::{self, BlockKernel, BlockRbfSvm, Kernel, Multiclass, SvmModel, SvmParams};
 use super::{Classifier, Samples};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -48,14 +48,56 @@ impl std::str::FromStr for ClassifierKind {
     }
 }
 
+/// How the RBF SVM combines the blocks of a fused vector.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Fusion {
+    /// One RBF on the concatenated (min-max scaled) vector, gamma = `gamma` or 10 / D: the
+    /// paper's. What model files written before 2026-12-22 hold.
+    Concatenate,
+    /// The weighted average of one RBF per block, each block's width set by its own spread
+    /// on the training rows ([`svm::BlockKernel`], where the reasons are given).
+    AverageKernels {
+        /// `gamma_b = width / (mean squared distance of block b)`.
+        width: f64,
+        /// A weight per block (all 1 when absent).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        weights: Option<Vec<f64>>,
+    },
+}
+
+impl Fusion {
+    /// The default: every block's kernel at width 1, equal weights.
+    pub fn average() -> Fusion {
+        Fusion::AverageKernels { width: 1.0, weights: None }
+    }
+
+    /// What a model file without the field was trained with.
+    fn concatenate() -> Fusion {
+        Fusion::Concatenate
+    }
+
+    /// `average` or `concat`, as `--fusion` spells it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Fusion::Concatenate => "concat",
+            Fusion::AverageKernels { .. } => "average",
+        }
+    }
+}
+
 /// A classifier and its settings, as the command line gives them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClassifierSettings {
     pub kind: ClassifierKind,
     /// SVM cost.
     pub c: f64,
-    /// RBF SVM gamma; `None` = 10 / D (the paper).
+    /// RBF SVM gamma of the concatenated vector; `None` = 10 / D (the paper) with
+    /// [`Fusion::Concatenate`], the data's widths with [`Fusion::AverageKernels`]. A gamma
+    /// makes the RBF SVM concatenate whatever `fusion` says.
     pub gamma: Option<f64>,
+    /// How the RBF SVM combines the blocks (the other classifiers read the vector as is).
+    #[serde(default = "Fusion::concatenate")]
+    pub fusion: Fusion,
     pub multiclass: Multiclass,
     /// Random forest size.
     pub trees: usize,
@@ -68,12 +110,15 @@ pub struct ClassifierSettings {
 }
 
 impl Default for ClassifierSettings {
-    /// The paper's choice: SVM RBF, C = 10, gamma = 10 / D; one-versus-one as libsvm runs it.
+    /// SVM RBF, C = 10 (the paper's), one-versus-one as libsvm runs it, on the average of
+    /// the blocks' kernels ([`Fusion::average`]; the paper's concatenation with gamma = 10 / D
+    /// is [`Fusion::Concatenate`]).
     fn default() -> Self {
         ClassifierSettings {
             kind: ClassifierKind::SvmRbf,
             c: 10.0,
             gamma: None,
+            fusion: Fusion::average(),
             multiclass: Multiclass::Ovo,
             trees: 2000,
             seed: 0,
@@ -86,6 +131,8 @@ impl Default for ClassifierSettings {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub enum TrainedClassifier {
     Svm(SvmModel),
+    /// An RBF SVM on the average of the blocks' kernels.
+    BlockSvm(BlockRbfSvm),
     Forest(RandomForest),
     Gp(GpClassifier),
 }
@@ -94,6 +141,7 @@ impl Classifier for TrainedClassifier {
     fn n_classes(&self) -> usize {
         match self {
             TrainedClassifier::Svm(m) => m.n_classes(),
+            TrainedClassifier::BlockSvm(m) => m.n_classes(),
             TrainedClassifier::Forest(m) => m.n_classes(),
             TrainedClassifier::Gp(m) => m.n_classes(),
         }
@@ -102,6 +150,7 @@ impl Classifier for TrainedClassifier {
     fn scores(&self, x: &[f64]) -> Vec<f64> {
         match self {
             TrainedClassifier::Svm(m) => m.scores(x),
+            TrainedClassifier::BlockSvm(m) => m.scores(x),
             TrainedClassifier::Forest(m) => m.scores(x),
             TrainedClassifier::Gp(m) => m.scores(x),
         }
@@ -114,6 +163,9 @@ impl ClassifierSettings {
         self.svm_params(1)?;
         if self.trees == 0 {
             return Err(Error::parameter("--trees must be at least 1"));
+        }
+        if let Fusion::AverageKernels { width, weights } = &self.fusion {
+            svm::check_block_kernel(weights.as_deref(), *width)?;
         }
         if let Some(t) = &self.tune {
             t.check()?;
@@ -136,13 +188,52 @@ impl ClassifierSettings {
         SvmParams::new().c(self.c).kernel(kernel).multiclass(self.multiclass).check()
     }
 
-    /// Trains the chosen classifier on `x`, labels `y` in `0..n_classes`.
-    pub fn fit(&self, x: &Samples, y: &[usize], n_classes: usize) -> Result<TrainedClassifier> {
-        Ok(match self.kind {
-            ClassifierKind::SvmRbf | ClassifierKind::SvmLinear => {
+    /// Whether this is an RBF SVM on the average of the blocks' kernels: svm-rbf with
+    /// [`Fusion::AverageKernels`] and no fixed `gamma` (a gamma names the concatenated
+    /// kernel's width).
+    pub fn averages_kernels(&self) -> bool {
+        self.kind == ClassifierKind::SvmRbf
+            && self.gamma.is_none()
+            && matches!(self.fusion, Fusion::AverageKernels { .. })
+    }
+
+    /// Trains the chosen classifier on `x`, whose blocks have `lengths` columns each, labels
+    /// `y` in `0..n_classes`.
+    pub fn fit(
+        &self,
+        x: &Samples,
+        lengths: &[usize],
+        y: &[usize],
+        n_classes: usize,
+    ) -> Result<TrainedClassifier> {
+        Ok(match (self.kind, &self.fusion) {
+            (ClassifierKind::SvmRbf, Fusion::AverageKernels { width, weights })
+                if self.gamma.is_none() =>
+            {
+                let kernel = BlockKernel {
+                    lengths: lengths.to_vec(),
+                    weights: weights.clone().unwrap_or_else(|| vec![1.0; lengths.len()]),
+                    width: *width,
+                };
+                if lengths.len() == 1 {
+                    // One block: a plain RBF at the block's width (libsvm's solver and cache).
+                    let gamma = svm::block_gammas(x, &kernel.ranges(), *width)[0];
+                    let gamma = if gamma > 0.0 { gamma } else { 1.0 / x.cols().max(1) as f64 };
+                    let p = SvmParams::new()
+                        .c(self.c)
+                        .kernel(Kernel::rbf(gamma))
+                        .multiclass(self.multiclass)
+                        .check()?;
+                    TrainedClassifier::Svm(svm::fit(&p, x, y, n_classes)?)
+                } else {
+                    let p = SvmParams::new().c(self.c).multiclass(self.multiclass).check()?;
+                    TrainedClassifier::BlockSvm(svm::fit_block_rbf(&p, &kernel, x, y, n_classes)?)
+                }
+            }
+            (ClassifierKind::SvmRbf | ClassifierKind::SvmLinear, _) => {
                 TrainedClassifier::Svm(svm::fit(&self.svm_params(x.cols())?, x, y, n_classes)?)
             }
-            ClassifierKind::Rf => {
+            (ClassifierKind::Rf, _) => {
                 let p = RandomForestParams::new()
                     .n_trees(self.trees)
                     .max_features(MaxFeatures::Fraction(0.2))
@@ -150,7 +241,7 @@ impl ClassifierSettings {
                     .check()?;
                 TrainedClassifier::Forest(forest::fit(&p, x, y, n_classes)?)
             }
-            ClassifierKind::GpRbf | ClassifierKind::GpLinear => {
+            (ClassifierKind::GpRbf | ClassifierKind::GpLinear, _) => {
                 let kernel = if self.kind == ClassifierKind::GpRbf {
                     GpKernel::Rbf
                 } else {

@@ -3,7 +3,7 @@
 use super::{check_masks, ComputeArgs, FrameArgs, LensArgs};
 use crate::backend::Backend;
 use crate::camera::{CameraSource, CameraTally, UsedCamera};
-use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
+use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::classifier::svm::Multiclass;
 use crate::dataset::{load_frames, read_feature_table, FrameRecord};
 use crate::encoding::{AtomWeighting, LlcParams, AUTHORS_CODE_SIGMA, PAPER_SIGMA};
@@ -31,9 +31,15 @@ pub struct ClassifierArgs {
     /// SVM cost.
     #[arg(long, default_value_t = 10.0)]
     pub c: f64,
-    /// RBF SVM gamma (default 10 / feature dimensions, the paper's).
+    /// RBF SVM gamma of the concatenated vector (implies --fusion concat; default there
+    /// 10 / feature dimensions, the paper's).
     #[arg(long)]
     pub gamma: Option<f64>,
+    /// How svm-rbf combines the blocks: `average` (one RBF kernel per block, each block's
+    /// width from its own spread on the training rows, averaged; the default) or `concat`
+    /// (one RBF on the concatenated vector, the paper's). See docs/robustness.md.
+    #[arg(long, value_parser = ["average", "concat"])]
+    pub fusion: Option<String>,
     /// Multi-class SVM: ovo (libsvm) or ovr (the paper's text).
     #[arg(long, default_value = "ovo", value_parser = ["ovo", "ovr"])]
     pub multiclass: String,
@@ -51,6 +57,10 @@ impl ClassifierArgs {
             kind: self.classifier,
             c: self.c,
             gamma: self.gamma,
+            fusion: match (self.fusion.as_deref(), self.gamma) {
+                (Some("concat"), _) | (None, Some(_)) => Fusion::Concatenate,
+                _ => Fusion::average(),
+            },
             multiclass: if self.multiclass == "ovr" { Multiclass::Ovr } else { Multiclass::Ovo },
             trees: self.trees,
             seed,
@@ -62,8 +72,9 @@ impl ClassifierArgs {
 /// `--tune [--tune-folds N]`, shared by `eval`, `train`, `experiments` and `robustness`.
 #[derive(Args, Debug, Clone)]
 pub struct TuneArgs {
-    /// Choose C, gamma and a weight per block by an inner cross-validation (by item) on the
-    /// training frames only: C = --c * 2^{-4,-2,..,6}, gamma = gamma0 * 2^{-6,-4,..,2},
+    /// Choose C, the kernel width and a weight per block by an inner cross-validation (by
+    /// item) on the training frames only: C = --c * 2^{-4,-2,..,6}, width (averaged kernels;
+    /// gamma with --fusion concat) = its default * 2^{-6,-4,..,2},
     /// weights in {0, 0.25, 0.5, 1, 1.5, 2}. SVMs only (svm-rbf, svm-linear); in
     /// `experiments` the RF and GP rows run as given.
     #[arg(long)]
@@ -274,7 +285,7 @@ pub fn train_command(a: &TrainArgs) -> Result<()> {
     let model = train_model(&frames, &a.learn)?;
     model.save(&a.out)?;
     if let Some(t) = &model.tuning {
-        let gamma = t.gamma.map_or(String::new(), |g| format!(", gamma {g}"));
+        let gamma = t.gamma.map_or(String::new(), |g| format!(", {} {g}", t.width_name()));
         eprintln!(
             "clothsort train: tuned C {}{gamma}, block weights {}, inner accuracy {:.1}% \
              (defaults {:.1}%)",

@@ -173,6 +173,10 @@ pub struct FeaturesArgs {
     /// Indent the JSON.
     #[arg(long)]
     pub pretty: bool,
+    /// Also compute the FINDDD baseline's descriptors (off by default: no block of the
+    /// method reads them, and they cost about a fifth of a 4-MP frame).
+    #[arg(long)]
+    pub finddd: bool,
     #[command(flatten)]
     pub input: InputArgs,
 }
@@ -233,7 +237,9 @@ pub(crate) fn load_params(path: Option<&Path>) -> Result<CheckedParams> {
 }
 
 fn features(a: &FeaturesArgs) -> Result<()> {
-    let params = load_params(a.input.params.as_deref())?.with_lens(a.input.lens.lens()?);
+    let params = load_params(a.input.params.as_deref())?
+        .with_lens(a.input.lens.lens()?)
+        .with_finddd(a.finddd);
     let backend = Backend::open(a.input.backend)?;
     let read = a.input.read.read_options();
     let f =

@@ -136,15 +136,17 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
                         outer_test_items: &test_items,
                     };
                     let c = crate::tune::tune(&problem, &s.classifier, tune, seed)?;
-                    let (xt, xv) = (c.weights.apply(&x_train), c.weights.apply(&x_test));
+                    // One block: its weight stays 1, nothing to apply.
+                    let (xt, xv) = (x_train, x_test);
                     let settings = c.apply(&s.classifier);
                     report.tuned.push(c);
                     (settings, xt, xv)
                 }
                 None => (s.classifier.clone(), x_train, x_test),
             };
-            let predicted =
-                run_split(&classifier, seed, (&x_train, &train), &x_test, &y, n_classes)?;
+            let lengths = [x_train.cols()];
+            let xy = (&x_train, &train[..]);
+            let predicted = run_split(&classifier, seed, xy, &lengths, &x_test, &y, n_classes)?;
             let truth: Vec<usize> = test.iter().map(|&i| y[i]).collect();
             report.add_split(r, &truth, &predicted);
             bar.inc(1);
@@ -161,12 +163,14 @@ fn check_repeats(s: &EvalSettings) -> Result<()> {
     Ok(())
 }
 
-/// Trains `classifier` on one split's training rows and predicts its test rows (`robustness`
-/// runs its classifiers through here too, so that every evaluation learns the same way).
+/// Trains `classifier` on one split's training rows (blocks of `lengths` columns) and
+/// predicts its test rows (`robustness` runs its classifiers through here too, so that every
+/// evaluation learns the same way).
 pub(crate) fn run_split(
     classifier: &ClassifierSettings,
     seed: u64,
     (x_train, train): (&Samples, &[usize]),
+    lengths: &[usize],
     x_test: &Samples,
     y: &[usize],
     n_classes: usize,
@@ -175,6 +179,6 @@ pub(crate) fn run_split(
     // Every class must be present in training, or the classifier cannot learn it.
     let mut settings = classifier.clone();
     settings.seed = seed;
-    let model = settings.fit(x_train, &y_train, n_classes)?;
+    let model = settings.fit(x_train, lengths, &y_train, n_classes)?;
     Ok((0..x_test.rows()).map(|i| model.predict(x_test.row(i))).collect())
 }

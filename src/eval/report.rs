@@ -122,12 +122,15 @@ impl EvalReport {
             of(&|t| t.c)
         );
         if first.gamma.is_some() {
-            out += &format!(", gamma {}", of(&|t| t.gamma.unwrap_or(f64::NAN)));
+            let name = first.width_name();
+            out += &format!(", {name} {}", of(&|t| t.gamma.unwrap_or(f64::NAN)));
         }
+        let kept = self.tuned.iter().filter(|t| t.kept_defaults).count();
         out += &format!(
-            ", inner accuracy {} (defaults {})\n",
+            ", inner accuracy {} (defaults {}); defaults kept in {kept} of {} splits\n",
             of(&|t| t.inner_accuracy),
-            of(&|t| t.default_accuracy)
+            of(&|t| t.default_accuracy),
+            self.tuned.len()
         );
         if first.weights.names.len() > 1 {
             out += "  block weights:";
@@ -137,7 +140,8 @@ impl EvalReport {
             out += "\n";
         }
         let gamma0 = first.gamma0.map(|g| format!("{g:.4}"));
-        out + &format!("  grid: {}\n", first.settings.describe(first.c0, gamma0.as_deref()))
+        let centre = gamma0.as_deref().map(|g| (first.width_name(), g));
+        out + &format!("  grid: {}\n", first.settings.describe(first.c0, centre))
     }
 
     pub fn to_text(&self) -> String {

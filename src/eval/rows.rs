@@ -344,7 +344,9 @@ fn run_row(
     };
     let TunedSplit { classifier, x_train, x_test, choice } =
         tuned_split(&row.classifier, &problem, s.seed, (x_train, x_test))?;
-    let predicted = run_split(&classifier, s.seed, (&x_train, &s.train), &x_test, y, classes)?;
+    let lengths: Vec<usize> = layout.iter().map(|(_, l)| *l).collect();
+    let xy = (&x_train, &s.train[..]);
+    let predicted = run_split(&classifier, s.seed, xy, &lengths, &x_test, y, classes)?;
     let truth = s.test.iter().map(|&f| y[f]).collect();
     Ok((x_train.cols(), truth, predicted, start.elapsed().as_secs_f64(), choice))
 }

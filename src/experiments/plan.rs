@@ -1,7 +1,7 @@
 //! Which evaluations the paper's tables and codebook curve need, and the paper's own figures
 //! to print beside ours.
 
-use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
+use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::eval::RowSettings;
 use crate::fusion::{BlockSet, BspEncoding, CodebookSettings, FINDDD_ATOMS};
 
@@ -87,6 +87,8 @@ struct Spec {
     bsp_atoms: usize,
     encoding: BspEncoding,
     finddd_atoms: usize,
+    /// One RBF on the concatenated vector (the paper's fusion) instead of the default.
+    concatenated: bool,
 }
 
 impl Spec {
@@ -97,7 +99,13 @@ impl Spec {
             bsp_atoms: atoms.bsp,
             encoding: BspEncoding::Llc,
             finddd_atoms: atoms.finddd,
+            concatenated: false,
         }
+    }
+
+    fn concatenated(mut self) -> Spec {
+        self.concatenated = true;
+        self
     }
 
     fn bsp(mut self, atoms: usize, encoding: BspEncoding) -> Spec {
@@ -118,6 +126,9 @@ impl Spec {
         if !matches!(self.classifier, ClassifierKind::SvmRbf | ClassifierKind::SvmLinear) {
             classifier.tune = None;
         }
+        if self.concatenated {
+            classifier.fusion = Fusion::Concatenate;
+        }
         let codebook = CodebookSettings {
             atoms: self.bsp_atoms,
             encoding: self.encoding,
@@ -137,6 +148,9 @@ impl Spec {
         }
         if self.blocks.contains('F') {
             id += &format!("_f{}", self.finddd_atoms);
+        }
+        if self.concatenated {
+            id += "_concat";
         }
         id
     }
@@ -186,6 +200,15 @@ impl Plan {
             ("L-S-T-B", spec("B,L,S,T", SvmRbf), 64.2, 83.2),
         ];
         for (label, spec, _, head) in &per_feature {
+            let id = add(&mut plan, spec, &primary);
+            plan.table1.push(line(label, id, Some(*head)));
+        }
+        // The paper's fusion (one RBF on the concatenation, gamma 10 / D) beside ours.
+        let concatenated = [
+            ("L-S-T, one RBF (paper)", spec("L,S,T", SvmRbf).concatenated(), 77.5),
+            ("L-S-T-B, one RBF (paper)", spec("B,L,S,T", SvmRbf).concatenated(), 83.2),
+        ];
+        for (label, spec, head) in &concatenated {
             let id = add(&mut plan, spec, &primary);
             plan.table1.push(line(label, id, Some(*head)));
         }

@@ -152,6 +152,7 @@ pub fn extract_features(
 
     let maps = maps.map(|m| m.uncropped(x0, y0, w, h, &ridge_map, &contour_map));
     Ok(FrameFeatures {
+        finddd_computed: p.computes_finddd(),
         width: w,
         height: h,
         camera,

@@ -378,8 +378,10 @@ impl Context<'_> {
                 let tuned = tuned_split(&s.classifier, &problem, seed, (x_train, x_test))?;
                 let (x_train, x_test) = (&tuned.x_train, &tuned.x_test);
                 let xy = (x_train, &training[..]);
+                let lengths: Vec<usize> = layout.iter().map(|(_, l)| *l).collect();
+                let (y, classes) = (self.y, self.classes);
                 let predicted =
-                    run_split(&tuned.classifier, seed, xy, x_test, self.y, self.classes)?;
+                    run_split(&tuned.classifier, seed, xy, &lengths, x_test, y, classes)?;
                 Ok((set.name(), x_train.cols(), predicted))
             })
             .collect::<Result<_>>()?;

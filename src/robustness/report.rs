@@ -120,7 +120,7 @@ fn markdown(s: &RobustnessSummary, manifest: &Path, set: &RobustnessSettings) ->
         "Dataset `{}`: {} frames, conditions {}. Protocol: {}-fold cross-validation split by \
          garment item, dealt once over every item of the manifest and shared by every cell, \
          repeated {} times (seed {}). In each repeat and split, codebook, scaler and \
-         classifier ({}, C = {}) are learned on the training items' frames of the train \
+         classifier ({}, C = {}, fusion {}) are learned on the training items' frames of the train \
          condition (rows) and tested on the test items' frames of the test condition \
          (columns): no item is ever tested after being trained on, in any condition. \
          Accuracy (%): mean ± std over the repeats (one repeat: over its folds).\n",
@@ -132,6 +132,7 @@ fn markdown(s: &RobustnessSummary, manifest: &Path, set: &RobustnessSettings) ->
         set.seed,
         set.classifier.kind.name(),
         set.classifier.c,
+        if set.classifier.averages_kernels() { "average" } else { "concat" },
     );
     for m in &s.matrices {
         let name = m.blocks.name();

@@ -1,9 +1,12 @@
 //! Per-block pairwise quantities of one inner fold, computed once, from which every
 //! candidate's kernel is a weighted sum: squared distances for the RBF kernel
 //! (`K = exp(-gamma sum_b w_b^2 d_b)`), dot products for the linear one (`K = sum_b w_b^2 g_b`).
-//! Both are what the SVM would compute on the weighted vectors, up to rounding.
+//! Both are what the SVM would compute on the weighted vectors, up to rounding. The averaged
+//! kernels of [`crate::classifier::choice::Fusion::AverageKernels`] are
+//! `sum_b w_b exp(-width u_b d_b) / sum_b w_b`, `u_b` the block's unit width on the fold's
+//! training rows ([`crate::classifier::svm::block_gammas`]).
 
-use crate::classifier::svm::KernelMatrix;
+use crate::classifier::svm::{average_kernel, block_gammas, KernelMatrix};
 use crate::classifier::Samples;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -27,6 +30,18 @@ pub struct FoldKernels {
     train: Vec<f64>,
     /// `[(v * n_train + j) * blocks + b]`.
     val: Vec<f64>,
+    /// Each block's width at `width` 1 on the training rows (squared distances only).
+    unit_gammas: Vec<f64>,
+}
+
+/// One candidate kernel, built from the pairs.
+#[derive(Clone, Copy, Debug)]
+pub enum Candidate<'a> {
+    /// `exp(-gamma sum_b w2_b d_b)` (RBF) or `sum_b w2_b g_b` (linear; gamma ignored): the
+    /// concatenated vector with block `b` multiplied by `sqrt(w2_b)`.
+    Concatenated { gamma: f64, w2: &'a [f64] },
+    /// `sum_b w_b exp(-width u_b d_b) / sum_b w_b`.
+    Averaged { width: f64, w: &'a [f64] },
 }
 
 /// `sum a_k b_k` (dot) or `sum (a_k - b_k)^2`, in four independent lanes (vectorisable; the
@@ -78,34 +93,60 @@ impl FoldKernels {
         }
         let v: Vec<f64> =
             (0..nv).into_par_iter().flat_map_iter(|i| per_row(val.row(i), nt)).collect();
-        FoldKernels { kind, blocks: nb, n_train: nt, n_val: nv, train: t, val: v }
+        let unit_gammas = match kind {
+            KernelKind::Rbf => block_gammas(train, ranges, 1.0),
+            KernelKind::Linear => Vec::new(),
+        };
+        FoldKernels { kind, blocks: nb, n_train: nt, n_val: nv, train: t, val: v, unit_gammas }
     }
 
-    fn kernel_value(&self, pairs: &[f64], gamma: f64, w2: &[f64]) -> f64 {
-        let s: f64 = pairs.iter().zip(w2).map(|(p, w)| p * w).sum();
-        match self.kind {
-            KernelKind::Rbf => (-gamma * s).exp(),
-            KernelKind::Linear => s,
+    fn kernel_value(&self, pairs: &[f64], candidate: &Candidate, gammas: &[f64]) -> f64 {
+        match *candidate {
+            Candidate::Concatenated { gamma, w2 } => {
+                let s: f64 = pairs.iter().zip(w2).map(|(p, w)| p * w).sum();
+                match self.kind {
+                    KernelKind::Rbf => (-gamma * s).exp(),
+                    KernelKind::Linear => s,
+                }
+            }
+            Candidate::Averaged { w, .. } => average_kernel(pairs, gammas, w),
         }
     }
 
-    /// The training kernel for squared weights `w2` (gamma ignored for the linear kernel).
-    pub fn train_kernel(&self, gamma: f64, w2: &[f64]) -> KernelMatrix {
+    /// The block widths of `candidate` (empty unless averaged).
+    fn gammas(&self, candidate: &Candidate) -> Vec<f64> {
+        match *candidate {
+            Candidate::Averaged { width, .. } => {
+                assert_eq!(self.kind, KernelKind::Rbf, "averaged kernels are RBF kernels");
+                self.unit_gammas.iter().map(|u| width * u).collect()
+            }
+            Candidate::Concatenated { .. } => Vec::new(),
+        }
+    }
+
+    /// The training kernel of `candidate`.
+    pub fn train_kernel(&self, candidate: &Candidate) -> KernelMatrix {
         let nb = self.blocks;
+        let gammas = self.gammas(candidate);
         let values: Vec<f64> = self
             .train
             .par_chunks(self.n_train * nb)
-            .flat_map_iter(|row| row.chunks_exact(nb).map(|p| self.kernel_value(p, gamma, w2)))
+            .flat_map_iter(|row| {
+                row.chunks_exact(nb).map(|p| self.kernel_value(p, candidate, &gammas))
+            })
             .collect();
         KernelMatrix::new(self.n_train, values).expect("finite kernel values")
     }
 
-    /// The validation rows' kernel values against the training rows, one row each.
-    pub fn val_kernel(&self, gamma: f64, w2: &[f64]) -> Vec<Vec<f64>> {
+    /// The validation rows' kernel values of `candidate` against the training rows.
+    pub fn val_kernel(&self, candidate: &Candidate) -> Vec<Vec<f64>> {
         let nb = self.blocks;
+        let gammas = self.gammas(candidate);
         self.val
             .par_chunks(self.n_train * nb)
-            .map(|row| row.chunks_exact(nb).map(|p| self.kernel_value(p, gamma, w2)).collect())
+            .map(|row| {
+                row.chunks_exact(nb).map(|p| self.kernel_value(p, candidate, &gammas)).collect()
+            })
             .collect()
     }
 

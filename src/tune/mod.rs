@@ -15,6 +15,11 @@
 //!   are searched by coordinate ascent on {0, 0.25, 0.5, 1, 1.5, 2} (one block at a time,
 //!   the others fixed; 2 sweeps) at the grid's C and gamma, then the grid is searched again
 //!   with the weights fixed. A single block gets no weight (it would only rescale gamma).
+//! - **The defaults win unless clearly beaten**: the best point replaces them only when its
+//!   inner accuracy exceeds theirs by `min_gain_se` (1) standard errors,
+//!   `sqrt(p (1 - p) / n)` over the `n` inner validation rows. Measured 2026-12-22 on
+//!   144-frame training sets (`docs/robustness.md`): without the rule, tuning lowered the
+//!   fused same-condition accuracy from 61.1% to 58.5%.
 //! - **Ties** (equal inner accuracy) go to the point nearest the defaults: the fewest grid
 //!   steps from C0 and gamma0, the weight nearest 1, then the smaller value. The search is
 //!   deterministic.
@@ -38,7 +43,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 
-pub use gram::{FoldKernels, KernelKind};
+pub use gram::{Candidate, FoldKernels, KernelKind};
 pub use search::{tune, TuneProblem};
 
 /// How `--tune` searches (see the module documentation for the defaults).
@@ -54,6 +59,17 @@ pub struct TuneSettings {
     pub weights: Vec<f64>,
     /// Coordinate-ascent sweeps over the blocks.
     pub sweeps: usize,
+    /// The defaults are kept unless the best point beats them in the inner cross-validation
+    /// by at least this many standard errors of the defaults' inner accuracy,
+    /// `sqrt(p (1 - p) / n)` (the "one-standard-error rule" of Hastie, Tibshirani and
+    /// Friedman, ESL 7.10, in its simplest form): on small training sets the inner
+    /// accuracies differ by noise, and a choice made from noise scores below the defaults.
+    #[serde(default = "default_min_gain_se")]
+    pub min_gain_se: f64,
+}
+
+fn default_min_gain_se() -> f64 {
+    1.0
 }
 
 impl Default for TuneSettings {
@@ -64,6 +80,7 @@ impl Default for TuneSettings {
             gamma_steps: vec![-6, -4, -2, 0, 2],
             weights: vec![0.0, 0.25, 0.5, 1.0, 1.5, 2.0],
             sweeps: 2,
+            min_gain_se: default_min_gain_se(),
         }
     }
 }
@@ -81,6 +98,9 @@ impl TuneSettings {
         if !self.c_steps.contains(&0) || !self.gamma_steps.contains(&0) {
             return Err(Error::parameter("the tuning grid must hold the default C and gamma"));
         }
+        if !(self.min_gain_se.is_finite() && self.min_gain_se >= 0.0) {
+            return Err(Error::parameter("the tuning's minimum gain must be finite and >= 0"));
+        }
         if !self.weights.contains(&1.0)
             || self.weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
         {
@@ -89,17 +109,19 @@ impl TuneSettings {
         Ok(())
     }
 
-    /// The grid in words, for reports: `C = 10 * 2^{-4,-2,...}, gamma = ...`.
-    pub fn describe(&self, c0: f64, gamma0: Option<&str>) -> String {
+    /// The grid in words, for reports: `C = 10 * 2^{-4,-2,...}, gamma = ...`; `gamma0` names
+    /// the width searched and its centre (`("gamma", "0.0168")`, `("width", "1")`).
+    pub fn describe(&self, c0: f64, gamma0: Option<(&str, &str)>) -> String {
         let steps = |s: &[i32]| s.iter().map(i32::to_string).collect::<Vec<_>>().join(",");
         let weights = self.weights.iter().map(f64::to_string).collect::<Vec<_>>().join(", ");
         let mut out = format!("C = {c0} * 2^{{{}}}", steps(&self.c_steps));
-        if let Some(g) = gamma0 {
-            out += &format!(", gamma = {g} * 2^{{{}}}", steps(&self.gamma_steps));
+        if let Some((name, g)) = gamma0 {
+            out += &format!(", {name} = {g} * 2^{{{}}}", steps(&self.gamma_steps));
         }
         out + &format!(
-            ", block weights in {{{weights}}} ({} sweeps), {} inner folds by item",
-            self.sweeps, self.folds
+            ", block weights in {{{weights}}} ({} sweeps), {} inner folds by item; the defaults \
+             kept unless beaten by {} standard error(s)",
+            self.sweeps, self.folds, self.min_gain_se
         )
     }
 }
@@ -170,19 +192,39 @@ impl BlockWeights {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TuneChoice {
     pub c: f64,
-    /// The RBF's gamma on the weighted vectors; `None` for the linear SVM.
+    /// The RBF's gamma on the weighted vectors, or the averaged kernels' width
+    /// ([`crate::classifier::choice::Fusion::AverageKernels`]); `None` for the linear SVM.
     pub gamma: Option<f64>,
     pub weights: BlockWeights,
     /// Inner CV accuracy of the choice (every inner validation row pooled).
     pub inner_accuracy: f64,
     /// Inner CV accuracy of the defaults (C0, gamma0, every weight 1).
     pub default_accuracy: f64,
+    /// The best point found did not beat the defaults by
+    /// [`TuneSettings::min_gain_se`] standard errors, so the defaults were kept.
+    #[serde(default)]
+    pub kept_defaults: bool,
     /// The grid searched, with its centre.
     pub settings: TuneSettings,
     pub c0: f64,
     pub gamma0: Option<f64>,
     /// Candidates evaluated (each on every inner fold).
     pub candidates: usize,
+    /// The candidates were averaged kernels: `gamma` is their width, the weights weigh the
+    /// kernels.
+    #[serde(default)]
+    pub averaged: bool,
+}
+
+impl TuneChoice {
+    /// What `gamma` is: `gamma` of the concatenated kernel or `width` of the averaged ones.
+    pub fn width_name(&self) -> &'static str {
+        if self.averaged {
+            "width"
+        } else {
+            "gamma"
+        }
+    }
 }
 
 impl TuneChoice {
@@ -194,9 +236,22 @@ impl TuneChoice {
     ) -> crate::classifier::choice::ClassifierSettings {
         let mut s = base.clone();
         s.c = self.c;
-        s.gamma = self.gamma.or(base.gamma);
+        if base.averages_kernels() {
+            s.fusion = crate::classifier::choice::Fusion::AverageKernels {
+                width: self.gamma.expect("an RBF choice has a width"),
+                weights: Some(self.weights.weights.clone()),
+            };
+        } else {
+            s.gamma = self.gamma.or(base.gamma);
+        }
         s.tune = None;
         s
+    }
+
+    /// Whether the weights multiply the scaled rows (the concatenated kernels) rather than
+    /// weigh the averaged kernels inside the classifier.
+    pub fn weights_rows(base: &crate::classifier::choice::ClassifierSettings) -> bool {
+        !base.averages_kernels()
     }
 }
 
@@ -214,12 +269,12 @@ pub fn tuned_split(
         None => Ok(TunedSplit { classifier: classifier.clone(), x_train, x_test, choice: None }),
         Some(t) => {
             let c = tune(problem, classifier, t, seed)?;
-            Ok(TunedSplit {
-                classifier: c.apply(classifier),
-                x_train: c.weights.apply(&x_train),
-                x_test: c.weights.apply(&x_test),
-                choice: Some(c),
-            })
+            let (x_train, x_test) = if TuneChoice::weights_rows(classifier) {
+                (c.weights.apply(&x_train), c.weights.apply(&x_test))
+            } else {
+                (x_train, x_test)
+            };
+            Ok(TunedSplit { classifier: c.apply(classifier), x_train, x_test, choice: Some(c) })
         }
     }
 }

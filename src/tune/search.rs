@@ -1,8 +1,8 @@
 //! The inner cross-validation and the search over C, gamma and the block weights.
 
-use super::gram::{FoldKernels, KernelKind};
+use super::gram::{Candidate, FoldKernels, KernelKind};
 use super::{check_inner_folds, BlockWeights, TuneChoice, TuneSettings};
-use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
+use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::classifier::svm::{fit_precomputed, SvmParams};
 use crate::classifier::Samples;
 use crate::error::{Error, Result};
@@ -53,8 +53,13 @@ pub fn tune(
     let dims: usize = p.layout.iter().map(|(_, l)| l).sum();
     assert_eq!(dims, p.x.cols(), "the block layout covers every column");
     let mut search = Search::new(p, kind, s, seed)?;
+    search.averaged = classifier.averages_kernels();
     let c0 = classifier.c;
-    let gamma0 = classifier.gamma.unwrap_or(10.0 / dims.max(1) as f64);
+    // The width searched: the averaged kernels' `width`, or the concatenated kernel's gamma.
+    let gamma0 = match &classifier.fusion {
+        Fusion::AverageKernels { width, .. } if search.averaged => *width,
+        _ => classifier.gamma.unwrap_or(10.0 / dims.max(1) as f64),
+    };
     let gammas: Vec<i32> = if kind == KernelKind::Rbf { s.gamma_steps.clone() } else { vec![0] };
     search.values = Values {
         c: s.c_steps.iter().map(|&e| c0 * 2f64.powi(e)).collect(),
@@ -111,6 +116,14 @@ pub fn tune(
     }
 
     let total = search.val_rows as f64;
+    let defaults = (centre.0, centre.1, vec![one; blocks]);
+    let default_accuracy = search.score(&defaults) as f64 / total;
+    let best_accuracy = search.score(&(ci, gi, w.clone())) as f64 / total;
+    let se = (default_accuracy * (1.0 - default_accuracy) / total).sqrt();
+    let kept_defaults = best_accuracy - default_accuracy < s.min_gain_se * se;
+    if kept_defaults {
+        (ci, gi, w) = defaults;
+    }
     let weights = BlockWeights {
         weights: w.iter().map(|&wi| s.weights[wi]).collect(),
         ..BlockWeights::ones(p.layout)
@@ -120,11 +133,13 @@ pub fn tune(
         gamma: (kind == KernelKind::Rbf).then(|| search.gamma(gi, &w)),
         weights,
         inner_accuracy: search.score(&(ci, gi, w.clone())) as f64 / total,
-        default_accuracy: search.score(&(centre.0, centre.1, vec![one; blocks])) as f64 / total,
+        default_accuracy,
+        kept_defaults,
         settings: s.clone(),
         c0,
         gamma0: (kind == KernelKind::Rbf).then_some(gamma0),
         candidates: search.scores.len(),
+        averaged: search.averaged,
     })
 }
 
@@ -154,6 +169,8 @@ struct Search<'s> {
     val_rows: usize,
     /// Inner validation rows classified correctly, summed over the folds.
     scores: BTreeMap<Point, usize>,
+    /// Candidates are averaged kernels (weights in the average, the grid over the width).
+    averaged: bool,
 }
 
 impl<'s> Search<'s> {
@@ -202,13 +219,18 @@ impl<'s> Search<'s> {
             n_classes: p.n_classes,
             val_rows: p.x.rows(),
             scores: BTreeMap::new(),
+            averaged: false,
         })
     }
 
     /// The gamma of grid index `gi` at weights `w`: gamma0 is stated for unit weights, and
     /// scales with the weighted dimensions `sum_b w_b^2 len_b` as the default 10 / D scales
-    /// with D, so that dropping or shrinking a block does not also narrow the kernel.
+    /// with D, so that dropping or shrinking a block does not also narrow the kernel. The
+    /// averaged kernels' width needs no such correction (each block has its own).
     fn gamma(&self, gi: usize, w: &[usize]) -> f64 {
+        if self.averaged {
+            return self.values.gamma[gi];
+        }
         let weighted: f64 =
             w.iter().zip(&self.lengths).map(|(&wi, &l)| self.weights[wi].powi(2) * l as f64).sum();
         let dims: usize = self.lengths.iter().sum();
@@ -229,12 +251,18 @@ impl<'s> Search<'s> {
             }
         }
         for ((gi, w), cs) in groups {
-            let w2: Vec<f64> = w.iter().map(|&wi| self.weights[wi] * self.weights[wi]).collect();
+            let plain: Vec<f64> = w.iter().map(|&wi| self.weights[wi]).collect();
+            let w2: Vec<f64> = plain.iter().map(|w| w * w).collect();
             let gamma = self.gamma(gi, &w);
+            let candidate = if self.averaged {
+                Candidate::Averaged { width: gamma, w: &plain }
+            } else {
+                Candidate::Concatenated { gamma, w2: &w2 }
+            };
             let mut correct = vec![0usize; cs.len()];
             for fold in &self.folds {
-                let k_train = fold.kernels.train_kernel(gamma, &w2);
-                let k_val = fold.kernels.val_kernel(gamma, &w2);
+                let k_train = fold.kernels.train_kernel(&candidate);
+                let k_val = fold.kernels.val_kernel(&candidate);
                 for (slot, &ci) in cs.iter().enumerate() {
                     let params = SvmParams::new()
                         .c(self.values.c[ci])

@@ -1,5 +1,5 @@
 use super::*;
-use crate::classifier::choice::{ClassifierKind, ClassifierSettings};
+use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::classifier::{Classifier, Samples};
 use crate::scaler::MinMaxScaler;
 use kernels_ref::rng::SplitMix64;
@@ -24,11 +24,18 @@ fn layout() -> Vec<(String, usize)> {
     vec![("I".to_string(), 4), ("N".to_string(), 40)]
 }
 
-/// Test accuracy of an SVM RBF trained on `train` with `choice` (or the defaults).
+/// The concatenated RBF SVM of the paper (C = 10, gamma = 10 / D).
+fn concatenated() -> ClassifierSettings {
+    ClassifierSettings { fusion: Fusion::Concatenate, ..Default::default() }
+}
+
+/// Test accuracy of an SVM RBF (`base`) trained on `train` with `choice` applied (or as it
+/// is); `cols` picks the columns, whose blocks are `lengths` long.
 fn accuracy(
+    base: &ClassifierSettings,
     train: (&Samples, &[usize]),
     test: (&Samples, &[usize]),
-    cols: Range<usize>,
+    (cols, lengths): (Range<usize>, &[usize]),
     choice: Option<&TuneChoice>,
 ) -> f64 {
     let pick = |x: &Samples| {
@@ -38,12 +45,14 @@ fn accuracy(
     let (xt, xv) = (pick(train.0), pick(test.0));
     let scaler = MinMaxScaler::fit(&xt).unwrap();
     let (mut xt, mut xv) = (scaler.transform(&xt).unwrap(), scaler.transform(&xv).unwrap());
-    let mut settings = ClassifierSettings::default();
+    let mut settings = base.clone();
     if let Some(c) = choice {
-        (xt, xv) = (c.weights.apply(&xt), c.weights.apply(&xv));
-        (settings.c, settings.gamma) = (c.c, c.gamma);
+        if TuneChoice::weights_rows(base) {
+            (xt, xv) = (c.weights.apply(&xt), c.weights.apply(&xv));
+        }
+        settings = c.apply(base);
     }
-    let model = settings.fit(&xt, train.1, 3).unwrap();
+    let model = settings.fit(&xt, lengths, train.1, 3).unwrap();
     let hits = (0..xv.rows()).filter(|&r| model.predict(xv.row(r)) == test.1[r]).count();
     hits as f64 / xv.rows() as f64
 }
@@ -65,17 +74,27 @@ fn tuning_weights_the_informative_block_up_and_matches_it_alone() {
         items: &items,
         outer_test_items: &none,
     };
-    let choice = tune(&p, &ClassifierSettings::default(), &TuneSettings::default(), 9).unwrap();
-    let w = &choice.weights.weights;
-    assert!(w[0] > w[1], "informative {} vs noise {}", w[0], w[1]);
-    assert!(choice.inner_accuracy >= choice.default_accuracy);
-    let tuned = accuracy((&x, &y), (&xt, &yt), 0..44, Some(&choice));
-    let fused = accuracy((&x, &y), (&xt, &yt), 0..44, None);
-    let alone = accuracy((&x, &y), (&xt, &yt), 0..4, None);
-    let noise = accuracy((&x, &y), (&xt, &yt), 4..44, None);
-    eprintln!("tuned {tuned} fused {fused} informative {alone} noise {noise} {choice:?}");
-    assert!(fused < alone - 0.1, "the noise block must hurt the untuned fusion: {fused} {alone}");
-    assert!(tuned >= alone.max(noise) - 0.01, "tuned {tuned}, best single block {alone}");
+    for base in [concatenated(), ClassifierSettings::default()] {
+        let choice = tune(&p, &base, &TuneSettings::default(), 9).unwrap();
+        assert!(choice.inner_accuracy >= choice.default_accuracy);
+        let (train, test) = ((&x, &y[..]), (&xt, &yt[..]));
+        let tuned = accuracy(&base, train, test, (0..44, &[4, 40]), Some(&choice));
+        let fused = accuracy(&base, train, test, (0..44, &[4, 40]), None);
+        let alone = accuracy(&base, train, test, (0..4, &[4]), None);
+        let noise = accuracy(&base, train, test, (4..44, &[40]), None);
+        eprintln!("{base:?}: tuned {tuned} fused {fused} informative {alone} noise {noise}");
+        let w = &choice.weights.weights;
+        if base.averages_kernels() {
+            // The noise block's kernel is near-constant (every pair about as far apart), so
+            // averaging it in costs little even untuned.
+            assert!(fused >= alone - 0.05, "averaged {fused} vs the informative block {alone}");
+            assert!(w[0] >= w[1], "informative {} vs noise {}", w[0], w[1]);
+        } else {
+            assert!(fused < alone - 0.1, "the noise block must hurt the concatenation: {fused}");
+            assert!(w[0] > w[1], "informative {} vs noise {}", w[0], w[1]);
+        }
+        assert!(tuned >= alone.max(noise) - 0.01, "tuned {tuned}, best single block {alone}");
+    }
 }
 
 #[test]
@@ -148,8 +167,29 @@ fn the_weighted_block_kernel_is_the_rbf_of_the_weighted_vectors() {
     let w2 = [w[0] * w[0], w[1] * w[1]];
     let rbf = FoldKernels::new(KernelKind::Rbf, &train, &val, &ranges);
     let lin = FoldKernels::new(KernelKind::Linear, &train, &val, &ranges);
-    let (kt, kv) = (rbf.train_kernel(gamma, &w2), rbf.val_kernel(gamma, &w2));
-    let (lt, lv) = (lin.train_kernel(0.0, &w2), lin.val_kernel(0.0, &w2));
+    let concatenated = Candidate::Concatenated { gamma, w2: &w2 };
+    let (kt, kv) = (rbf.train_kernel(&concatenated), rbf.val_kernel(&concatenated));
+    let linear = Candidate::Concatenated { gamma: 0.0, w2: &w2 };
+    let (lt, lv) = (lin.train_kernel(&linear), lin.val_kernel(&linear));
+    // The averaged kernels: each block's width from its variance on the training rows.
+    let averaged = Candidate::Averaged { width: 0.5, w: &w };
+    let (at, av) = (rbf.train_kernel(&averaged), rbf.val_kernel(&averaged));
+    let unit = |range: Range<usize>| {
+        let n = train.rows() as f64;
+        let var: f64 = range
+            .map(|c| {
+                let m = (0..8).map(|r| train.row(r)[c]).sum::<f64>() / n;
+                (0..8).map(|r| (train.row(r)[c] - m).powi(2)).sum::<f64>() / n
+            })
+            .sum();
+        0.5 / (2.0 * var)
+    };
+    let (g0, g1) = (unit(0..4), unit(4..44));
+    let sq = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>();
+    let avg = |a: &[f64], b: &[f64]| {
+        let (d0, d1) = (sq(&a[0..4], &b[0..4]), sq(&a[4..44], &b[4..44]));
+        (w[0] * (-g0 * d0).exp() + w[1] * (-g1 * d1).exp()) / (w[0] + w[1])
+    };
     let d2 = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>();
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
     for j in 0..8 {
@@ -157,10 +197,12 @@ fn the_weighted_block_kernel_is_the_rbf_of_the_weighted_vectors() {
             let want = (-gamma * d2(wt.row(i), wt.row(j))).exp();
             assert!((kt.get(i, j) - want).abs() < 1e-12);
             assert!((lt.get(i, j) - dot(wt.row(i), wt.row(j))).abs() < 1e-12);
+            assert!((at.get(i, j) - avg(train.row(i), train.row(j))).abs() < 1e-12);
         }
         for v in 0..4 {
             assert!((kv[v][j] - (-gamma * d2(wv.row(v), wt.row(j))).exp()).abs() < 1e-12);
             assert!((lv[v][j] - dot(wv.row(v), wt.row(j))).abs() < 1e-12);
+            assert!((av[v][j] - avg(val.row(v), train.row(j))).abs() < 1e-12);
         }
     }
 }
@@ -213,9 +255,41 @@ use crate::fusion::{BlockSet, CodebookSettings};
 use crate::model::Model;
 
 #[test]
-fn a_tuned_model_round_trips_and_applies_its_weights() {
+fn a_tuned_averaged_model_round_trips_with_its_weights_in_the_classifier() {
     let frames = synthetic_frames(6, 3, 4);
     let tuned = ClassifierSettings { tune: Some(TuneSettings::default()), ..Default::default() };
+    let blocks: BlockSet = "L,S,T".parse().unwrap();
+    let codebook = CodebookSettings::default();
+    let model = Model::train(&frames, Default::default(), &blocks, &codebook, &tuned, 2).unwrap();
+    let choice = model.tuning.clone().expect("a tuned model carries its choice");
+    assert_eq!(choice.weights.lengths, [174, 9, 100]);
+    // The weights weigh the kernels, not the rows.
+    assert!(model.encoder.block_weights.is_none());
+    let want = Fusion::AverageKernels {
+        width: choice.gamma.unwrap(),
+        weights: Some(choice.weights.weights.clone()),
+    };
+    assert_eq!(model.settings.fusion, want);
+    let crate::classifier::choice::TrainedClassifier::BlockSvm(svm) = &model.classifier else {
+        panic!("an averaged-kernel SVM")
+    };
+    assert_eq!(svm.kernel().weights, choice.weights.weights);
+    assert_eq!(svm.kernel().width, choice.gamma.unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.model");
+    model.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.tuning, model.tuning);
+    assert_eq!(back.settings, model.settings);
+    for f in &frames {
+        assert_eq!(back.classify(f).unwrap(), model.classify(f).unwrap());
+    }
+}
+
+#[test]
+fn a_tuned_model_round_trips_and_applies_its_weights() {
+    let frames = synthetic_frames(6, 3, 4);
+    let tuned = ClassifierSettings { tune: Some(TuneSettings::default()), ..concatenated() };
     let blocks: BlockSet = "L,S,T".parse().unwrap();
     let codebook = CodebookSettings::default();
     let model = Model::train(&frames, Default::default(), &blocks, &codebook, &tuned, 2).unwrap();
@@ -234,8 +308,7 @@ fn a_tuned_model_round_trips_and_applies_its_weights() {
     }
     // The weights are applied at classify time: the encoder's rows are the weighted ones.
     let plain =
-        Model::train(&frames, Default::default(), &blocks, &codebook, &Default::default(), 2)
-            .unwrap();
+        Model::train(&frames, Default::default(), &blocks, &codebook, &concatenated(), 2).unwrap();
     assert!(plain.tuning.is_none() && plain.encoder.block_weights.is_none());
     let (a, b) = (
         model.encoder.encode(&[&frames[0]]).unwrap(),
@@ -275,4 +348,38 @@ fn eval_with_tune_reports_a_choice_per_split_on_item_folds() {
     s.classifier.tune = Some(TuneSettings { folds: 5, ..Default::default() });
     let e = crate::eval::evaluate_frames(&frames, &s, false).unwrap_err().to_string();
     assert!(e.contains("--tune-folds 5"), "{e}");
+}
+
+#[test]
+fn the_defaults_are_kept_unless_clearly_beaten() {
+    let (x, y) = informative_and_noise(5, 120, 3.0);
+    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
+    let items: Vec<&str> = items.iter().map(String::as_str).collect();
+    let none = BTreeSet::new();
+    let p = TuneProblem {
+        x: &x,
+        layout: &layout(),
+        y: &y,
+        n_classes: 3,
+        items: &items,
+        outer_test_items: &none,
+    };
+    let base = concatenated();
+    // No gain is enough: the defaults, exactly.
+    let strict = TuneSettings { min_gain_se: 1e9, ..TuneSettings::default() };
+    let kept = tune(&p, &base, &strict, 9).unwrap();
+    assert!(kept.kept_defaults);
+    assert_eq!((kept.c, kept.gamma), (10.0, Some(10.0 / 44.0)));
+    assert_eq!(kept.weights.weights, [1.0, 1.0]);
+    assert_eq!(kept.inner_accuracy, kept.default_accuracy);
+    // Any gain is enough: the search's best point, which beats the defaults here by far
+    // more than one standard error (the noise block dominates the concatenation).
+    let eager = TuneSettings { min_gain_se: 0.0, ..TuneSettings::default() };
+    let best = tune(&p, &base, &eager, 9).unwrap();
+    let one_se = tune(&p, &base, &TuneSettings::default(), 9).unwrap();
+    assert!(!best.kept_defaults && !one_se.kept_defaults);
+    let se = (best.default_accuracy * (1.0 - best.default_accuracy) / 120.0).sqrt();
+    assert!(best.inner_accuracy - best.default_accuracy >= se, "{best:?}");
+    assert_eq!((one_se.c, one_se.gamma, &one_se.weights), (best.c, best.gamma, &best.weights));
+    assert!(TuneSettings { min_gain_se: -1.0, ..TuneSettings::default() }.check().is_err());
 }

@@ -27,6 +27,7 @@
 //! # Ok::<(), clothsort::error::Error>(())
 //! ```
 
+mod blocks;
 mod cache;
 mod kernel;
 mod model;
@@ -42,6 +43,10 @@ use self::kernel::{KernelFn, SvcQ};
 use crate::classifier::{check_training_set, Samples};
 use crate::error::{Error, Result};
 
+pub use self::blocks::{
+    average_kernel, block_gammas, block_ranges, block_sq_distances, check_block_kernel,
+    fit_block_rbf, BlockKernel, BlockRbfSvm,
+};
 pub use self::model::SvmModel;
 pub use self::params::{CheckedSvmParams, Gamma, Kernel, Multiclass, SvmParams};
 pub use self::precomputed::{fit_precomputed, KernelMatrix, PrecomputedSvm};

@@ -144,4 +144,9 @@ impl PrecomputedSvm {
     pub fn n_classes(&self) -> usize {
         self.model.n_classes()
     }
+
+    /// The machines, whose support vectors are training row numbers.
+    pub(super) fn into_model(self) -> SvmModel {
+        self.model
+    }
 }

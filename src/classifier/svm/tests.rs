@@ -402,3 +402,104 @@ fn a_bad_kernel_matrix_is_refused() {
     let params = SvmParams::new().check().unwrap();
     assert!(fit_precomputed(&params, &k, &[0, 0, 1], 2).is_err(), "one label per row");
 }
+
+/// The averaged-kernel SVM against known answers: one block is the plain RBF at the block's
+/// hand-computed width, a block of weight 0 is no block at all, and the kernel values are
+/// the direct formula.
+mod block_kernels {
+    use super::*;
+
+    /// `width / (2 sum_d var_d)` with the variances summed the long way.
+    fn hand_gamma(x: &Samples, cols: std::ops::Range<usize>, width: f64) -> f64 {
+        let n = x.rows() as f64;
+        let mut total = 0.0;
+        for c in cols {
+            let mean = (0..x.rows()).map(|r| x.row(r)[c]).sum::<f64>() / n;
+            total += (0..x.rows()).map(|r| (x.row(r)[c] - mean).powi(2)).sum::<f64>() / n;
+        }
+        width / (2.0 * total)
+    }
+
+    #[test]
+    fn one_block_is_the_rbf_svm_at_the_blocks_width() {
+        let (x, y) = random_problem(31, 60, 5, 3);
+        let params = SvmParams::new().c(10.0).check().unwrap();
+        let kernel = BlockKernel { lengths: vec![5], weights: vec![1.0], width: 0.7 };
+        let block = fit_block_rbf(&params, &kernel, &x, &y, 3).unwrap();
+        let gamma = hand_gamma(&x, 0..5, 0.7);
+        assert_close(block.gammas()[0], gamma, 1e-12);
+        let rbf = SvmParams::new().c(10.0).kernel(Kernel::rbf(gamma)).check().unwrap();
+        let plain = fit(&rbf, &x, &y, 3).unwrap();
+        assert_eq!(block.n_support_vectors(), plain.n_support_vectors());
+        let (probe, _) = random_problem(32, 20, 5, 3);
+        for r in 0..probe.rows() {
+            let (a, b) = (block.decision_values(probe.row(r)), plain.decision_values(probe.row(r)));
+            for (a, b) in a.iter().zip(&b) {
+                assert_close(*a, *b, 1e-5);
+            }
+            assert_eq!(block.predict(probe.row(r)), plain.predict(probe.row(r)));
+        }
+    }
+
+    #[test]
+    fn a_block_of_weight_zero_changes_nothing() {
+        let (x, y) = random_problem(33, 50, 7, 3);
+        let params = SvmParams::new().c(3.0).check().unwrap();
+        let two = BlockKernel { lengths: vec![3, 4], weights: vec![0.0, 2.0], width: 1.0 };
+        let with_zero = fit_block_rbf(&params, &two, &x, &y, 3).unwrap();
+        let tail = Samples::from_rows(&(0..50).map(|r| x.row(r)[3..].to_vec()).collect::<Vec<_>>());
+        let one = BlockKernel { lengths: vec![4], weights: vec![1.0], width: 1.0 };
+        let alone = fit_block_rbf(&params, &one, &tail, &y, 3).unwrap();
+        for r in 0..50 {
+            let a = with_zero.decision_values(x.row(r));
+            let b = alone.decision_values(tail.row(r));
+            for (a, b) in a.iter().zip(&b) {
+                assert_close(*a, *b, 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn kernel_values_are_the_weighted_average_of_the_block_rbfs() {
+        let (x, y) = random_problem(34, 40, 6, 2);
+        let params = SvmParams::new().c(10.0).check().unwrap();
+        let kernel = BlockKernel { lengths: vec![2, 4], weights: vec![1.5, 0.5], width: 2.0 };
+        let m = fit_block_rbf(&params, &kernel, &x, &y, 2).unwrap();
+        let (g0, g1) = (hand_gamma(&x, 0..2, 2.0), hand_gamma(&x, 2..6, 2.0));
+        assert_close(m.gammas()[0], g0, 1e-12);
+        assert_close(m.gammas()[1], g1, 1e-12);
+        let q = [0.3, 0.9, 0.1, 0.5, 0.5, 0.2];
+        let d = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| (p - q).powi(2)).sum::<f64>();
+        let k = m.kernel_values(&q);
+        for (s, &value) in k.iter().enumerate() {
+            let sv = m.support_vector(s);
+            let want = (1.5 * (-g0 * d(&q[..2], &sv[..2])).exp()
+                + 0.5 * (-g1 * d(&q[2..], &sv[2..])).exp())
+                / 2.0;
+            assert_close(value, want, 1e-15);
+        }
+        // Per-block values combined (the GPU path) give the same scores.
+        let per_block: Vec<Vec<f64>> = [(0..2, g0), (2..6, g1)]
+            .into_iter()
+            .map(|(r, g)| {
+                (0..m.n_support_vectors())
+                    .map(|s| (-g * d(&q[r.clone()], &m.support_vector(s)[r.clone()])).exp())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(m.scores_from_block_kernels(&per_block), m.scores(&q));
+    }
+
+    #[test]
+    fn bad_block_kernels_are_refused() {
+        let (x, y) = random_problem(35, 20, 4, 2);
+        let params = SvmParams::new().check().unwrap();
+        let wrong = BlockKernel { lengths: vec![2, 3], weights: vec![1.0, 1.0], width: 1.0 };
+        assert!(fit_block_rbf(&params, &wrong, &x, &y, 2).is_err());
+        let zero = BlockKernel { lengths: vec![2, 2], weights: vec![0.0, 0.0], width: 1.0 };
+        assert!(fit_block_rbf(&params, &zero, &x, &y, 2).is_err());
+        assert!(check_block_kernel(None, 0.0).is_err());
+        assert!(check_block_kernel(Some(&[1.0, -0.5]), 1.0).is_err());
+        assert!(check_block_kernel(Some(&[1.0, 0.0]), 1.0).is_ok());
+    }
+}
