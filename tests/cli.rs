@@ -92,6 +92,23 @@ fn features_prints_one_json_object() {
     }
 }
 
+#[test]
+fn no_stray_stderr_lines_without_xdg_runtime_dir() {
+    // Every systemd service and CI job runs without XDG_RUNTIME_DIR; the Vulkan driver then
+    // complains unless we give it a folder. Only our documented `note:` lines may remain.
+    let o = Command::new(env!("CARGO_BIN_EXE_clothsort"))
+        .args(["features", POLO, "--backend", "auto"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    for line in stderr.lines() {
+        assert!(line.starts_with("note: "), "stray stderr line: {line:?}");
+    }
+}
+
 /// Parses a `.npy` v1/v2 header: (descr, shape).
 fn npy_header(path: &Path) -> (String, Vec<usize>) {
     let bytes = std::fs::read(path).unwrap();

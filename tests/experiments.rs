@@ -55,10 +55,11 @@ fn experiments_fill_every_table_on_shared_folds_and_reuse_the_cache() {
     let params = CheckedParams::default();
     let first = run_experiments(&manifest, &params, &Backend::cpu(), &settings(&out, 1)).unwrap();
 
-    // Tables I (6 lines), II (7), III (7 x 2 sensors), the curve (2 sizes x 3 series).
+    // Tables I (6 lines and the paper's fusion of L-S-T and L-S-T-B), II (7), III (7 x 2
+    // sensors), the curve (2 sizes x 3 series).
     let plan = &first.plan;
     assert_eq!((plan.primary.as_str(), plan.sensors.len()), ("stereo", 2));
-    assert_eq!((plan.table1.len(), plan.table2.len(), plan.table3.len()), (6, 7, 7));
+    assert_eq!((plan.table1.len(), plan.table2.len(), plan.table3.len()), (8, 7, 7));
     assert_eq!(plan.curve.len(), 6);
     assert!(first.results.iter().all(|r| r.computed_repeats == 1));
     check_same_folds(&first.results).unwrap();

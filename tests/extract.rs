@@ -189,10 +189,8 @@ fn extract_killed_midway_resumes_to_identical_outputs() {
 fn gpu_extraction_with_workers_sharing_the_device_matches_one_worker() {
     // Two workers share one GPU engine: one frame's host stages overlap the other's device
     // work. The outputs must not depend on that interleaving.
-    if clothsort::gpu::GpuEngine::new().is_err() {
-        assert_ne!(std::env::var("CI").as_deref(), Ok("true"), "CI=true but no GPU adapter");
-        eprintln!("note: no GPU adapter, GPU extraction test skipped");
-        return;
+    if clothsort::gpu::engine_for_tests().is_none() {
+        return; // CLOTHSORT_SKIP_GPU_TESTS=1 on a machine without an adapter.
     }
     let dir = tempfile::tempdir().unwrap();
     let manifest = dataset(dir.path(), None);

@@ -1,8 +1,8 @@
 //! `features --backend gpu` against `--backend cpu` on the real CTU depth maps: the same
 //! blocks within the conformance tolerances, through the library and through the binary.
 //!
-//! Needs a wgpu adapter (lavapipe); without one the tests print a note and pass, except under
-//! `CI=true`, where a missing adapter is a failure.
+//! Needs a wgpu adapter (lavapipe); without one the tests fail unless
+//! `CLOTHSORT_SKIP_GPU_TESTS=1` (then they print a note and pass).
 
 mod common;
 

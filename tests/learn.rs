@@ -202,7 +202,7 @@ fn gpu_recogniser_classifies_like_the_cpu() {
     ];
     for (kind, fusion, encoding) in settings {
         let classifier =
-            ClassifierSettings { kind, fusion, trees: 50, ..ClassifierSettings::default() };
+            ClassifierSettings { kind, fusion: fusion.clone(), trees: 50, ..Default::default() };
         let codebook = CodebookSettings { encoding, ..small_codebook() };
         let model =
             Model::train(&frames, Default::default(), &BlockSet::all(), &codebook, &classifier, 0)

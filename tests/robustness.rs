@@ -95,7 +95,9 @@ fn recompute(all: &[FrameRecord], blocks: &BlockSet, train: &str, test: &str) ->
                 FeatureEncoder::fit(&frames(&tr), blocks, &codebook(), seed).unwrap();
             let y_train: Vec<usize> = tr.iter().map(|&i| y[i]).collect();
             let classifier = ClassifierSettings { seed, ..ClassifierSettings::default() };
-            let model = classifier.fit(&x_train, &y_train, labels.len()).unwrap();
+            let lengths: Vec<usize> =
+                encoder.layout(frames(&tr)[0]).iter().map(|(_, l)| *l).collect();
+            let model = classifier.fit(&x_train, &lengths, &y_train, labels.len()).unwrap();
             let x_test = encoder.encode(&frames(&te)).unwrap();
             let correct = (0..te.len()).filter(|&j| model.predict(x_test.row(j)) == y[te[j]]);
             accuracies.push(correct.count() as f64 / te.len() as f64);

@@ -287,10 +287,13 @@ mod tests {
         let llc256 = plan.curve.iter().find(|p| p.series == "BSP+LLC" && p.atoms == 256);
         assert_eq!(llc256.unwrap().id, plan.table1[0].id);
         assert_eq!(plan.table1[1].id, "L_svm-rbf", "LBP names no codebook");
-        // Stereo: 6 + 6 (Table II less its shared line) + 15 - 2 (curve points shared with
-        // Tables I and II) = 25; Xtion: Table III's 7 lines.
+        // Stereo: 6 + 2 (the paper's fusion) + 6 (Table II less its shared line) + 15 - 2
+        // (curve points shared with Tables I and II) = 27; Xtion: Table III's 7 lines.
         let count = |s: &str| plan.rows.iter().filter(|r| r.sensor == s).count();
-        assert_eq!((count("stereo"), count("xtion")), (25, 7));
+        assert_eq!((count("stereo"), count("xtion")), (27, 7));
+        let concat = plan.row("L-S-T-B_svm-rbf_b256llc_concat", "stereo").unwrap();
+        assert_eq!(concat.settings.classifier.fusion, Fusion::Concatenate);
+        assert!(plan.row(lstb, "stereo").unwrap().settings.classifier.averages_kernels());
         let gp = plan.row("L-S-T-B_gp-rbf_b256llc", "stereo").unwrap();
         assert_eq!(gp.settings.classifier.kind, ClassifierKind::GpRbf);
         let f32_ = plan.row("F_svm-rbf_f32", "stereo").unwrap();

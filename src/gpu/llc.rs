@@ -326,7 +326,7 @@ mod tests {
     /// those of the kept rows only (skipped rows hold NaN and are never read).
     #[test]
     fn chunks_with_status_pool_only_kept_rows() {
-        let Ok(engine) = GpuEngine::new() else { return };
+        let Some(engine) = crate::gpu::engine_for_tests() else { return };
         let dim = 25;
         let codebook = Codebook::new(dim, values(32 * dim, 1), (1..=32).collect()).unwrap();
         let gpu_codebook = engine.upload_codebook(&codebook).unwrap();

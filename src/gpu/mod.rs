@@ -35,3 +35,21 @@ pub use llc::{GpuCodebook, GPU_MAX_NEIGHBOURS};
 pub use majority_filter::MAX_MAJORITY_RADIUS;
 pub use shape_index::{DerivativeMaps, ShapeIndexMaps};
 pub use svm_kernel::GpuSupportVectors;
+
+/// The engine for a test that needs the GPU: a missing adapter fails the test unless
+/// `CLOTHSORT_SKIP_GPU_TESTS=1` says, explicitly, that this machine has none (then `None`,
+/// after a note). The README's test command installs lavapipe, so a skip is never silent.
+#[doc(hidden)]
+pub fn engine_for_tests() -> Option<GpuEngine> {
+    match GpuEngine::new() {
+        Ok(engine) => Some(engine),
+        Err(e) if std::env::var("CLOTHSORT_SKIP_GPU_TESTS").as_deref() == Ok("1") => {
+            eprintln!("note: CLOTHSORT_SKIP_GPU_TESTS=1 and no GPU adapter: GPU test skipped: {e}");
+            None
+        }
+        Err(e) => panic!(
+            "no GPU adapter ({e}): install mesa-vulkan-drivers (lavapipe), or set \
+             CLOTHSORT_SKIP_GPU_TESTS=1 to skip the GPU tests on purpose"
+        ),
+    }
+}

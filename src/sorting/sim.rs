@@ -323,3 +323,99 @@ fn grasp_holds(frame: &PileFrame, garment: usize, [x, y]: [usize; 2], tolerance:
         })
     })
 }
+
+/// The scoring rule on hand-made 4 x 3 scenes, answers worked out by hand.
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Segment labels (0 = not pile) and the chosen target.
+    fn scene(labels: [u32; 12], target: Option<u32>) -> SceneResult {
+        SceneResult {
+            width: 4,
+            height: 3,
+            segments: Vec::new(),
+            target,
+            category: None,
+            scores: Vec::new(),
+            grasps: Vec::new(),
+            backend: "cpu",
+            timings_ms: Vec::new(),
+            labels: Grid::from_vec(4, 3, labels.to_vec()),
+            ridges: Grid::new(4, 3, false),
+            contours: Grid::new(4, 3, false),
+        }
+    }
+
+    /// Instances: 0 = no garment, i + 1 = garment i.
+    fn instances(ids: [u8; 12]) -> Grid<u8> {
+        Grid::from_vec(4, 3, ids.to_vec())
+    }
+
+    fn frame(ids: [u8; 12], crest: [bool; 12]) -> PileFrame {
+        PileFrame {
+            depth: Vec::new(),
+            true_depth_mm: Grid::new(4, 3, 800.0),
+            mask: Grid::from_vec(4, 3, ids.iter().map(|&i| if i > 0 { 2 } else { 1 }).collect()),
+            instances: instances(ids),
+            crest: Grid::from_vec(4, 3, crest.to_vec()),
+            covered_by: vec![Vec::new(); 2],
+            visible_px: vec![ids.iter().filter(|&&i| i == 1).count(), 0],
+        }
+    }
+
+    const IDS: [u8; 12] = [1, 1, 2, 0, 1, 2, 2, 0, 0, 2, 2, 0];
+
+    #[test]
+    fn the_true_garment_is_the_majority_under_the_target_segment() {
+        // Segment 5 covers pixels 0, 1, 2, 4, 5: garment ids 1, 1, 2, 1, 2 -> garment 0 (3 votes).
+        let labels = [5, 5, 5, 0, 5, 5, 3, 0, 0, 3, 3, 0];
+        assert_eq!(true_garment(&scene(labels, Some(5)), &instances(IDS)), Some(0));
+        // Segment 3 covers pixels 6, 9, 10: all garment 2 -> index 1.
+        assert_eq!(true_garment(&scene(labels, Some(3)), &instances(IDS)), Some(1));
+        // Ties go to the lower garment: pixels 0 (id 1) and 2 (id 2).
+        let tie = [7, 0, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+        assert_eq!(true_garment(&scene(tie, Some(7)), &instances(IDS)), Some(0));
+        // A segment over no garment pixel, and no target at all.
+        let bare = [0, 0, 0, 4, 0, 0, 0, 0, 0, 0, 0, 0];
+        assert_eq!(true_garment(&scene(bare, Some(4)), &instances(IDS)), None);
+        assert_eq!(true_garment(&scene(bare, None), &instances(IDS)), None);
+    }
+
+    #[test]
+    fn iou_counts_the_target_segment_against_one_garment() {
+        let labels = [5, 5, 5, 0, 5, 5, 3, 0, 0, 3, 3, 0];
+        // Segment 5 = {0, 1, 2, 4, 5}; garment 0 = {0, 1, 4}: 3 / 5.
+        assert_eq!(iou(&scene(labels, Some(5)), &instances(IDS), 0), 0.6);
+        // Garment 1 = {2, 5, 6, 9, 10}: both {2, 5} = 2, either {0,1,2,4,5,6,9,10} = 8.
+        assert_eq!(iou(&scene(labels, Some(5)), &instances(IDS), 1), 0.25);
+        // Segment 3 = {6, 9, 10} against garment 1: 3 / 5.
+        assert_eq!(iou(&scene(labels, Some(3)), &instances(IDS), 1), 0.6);
+        // No target: only the garment's pixels, nothing shared.
+        assert_eq!(iou(&scene(labels, None), &instances(IDS), 1), 0.0);
+    }
+
+    #[test]
+    fn a_grasp_holds_on_its_garment_near_its_crest() {
+        // One crest pixel of garment 0 at (1, 1) (pixel 5 is garment 1's; pixel 4 garment 0's).
+        let mut crest = [false; 12];
+        crest[4] = true; // (0, 1), garment 0
+        crest[6] = true; // (2, 1), garment 1
+        let f = frame(IDS, crest);
+        // On garment 0, its crest within 1 px: holds; exactly on it too.
+        assert!(grasp_holds(&f, 0, [1, 0], 1));
+        assert!(grasp_holds(&f, 0, [0, 1], 0));
+        // On garment 0 but its crest 1 px away with tolerance 0: fails.
+        assert!(!grasp_holds(&f, 0, [1, 0], 0));
+        // The grasp pixel shows garment 1, not garment 0: fails whatever the crest.
+        assert!(!grasp_holds(&f, 0, [2, 0], 2));
+        // Garment 1 at (1, 1): garment 1's crest (2, 1) is 1 px away; garment 0's crest at
+        // (0, 1) must not count for it.
+        assert!(grasp_holds(&f, 1, [1, 1], 1));
+        let mut only_other = [false; 12];
+        only_other[4] = true;
+        assert!(!grasp_holds(&frame(IDS, only_other), 1, [1, 1], 1));
+        // Off the table's garments altogether.
+        assert!(!grasp_holds(&f, 0, [3, 0], 3));
+    }
+}

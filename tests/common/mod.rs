@@ -19,16 +19,9 @@ pub const LABEL_GARMENT: u8 = 2;
 /// `CI=true` a missing adapter fails the test instead, so CI never passes by skipping.
 pub fn gpu_or_skip() -> Option<clothsort::backend::Backend> {
     use clothsort::backend::{Backend, BackendChoice};
-    match Backend::open(BackendChoice::Gpu) {
-        Ok(b) => Some(b),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("CI=true but no GPU adapter: {e}")
-        }
-        Err(e) => {
-            eprintln!("note: no GPU adapter, GPU test skipped: {e}");
-            None
-        }
-    }
+    // A missing adapter fails unless CLOTHSORT_SKIP_GPU_TESTS=1 (engine_for_tests).
+    clothsort::gpu::engine_for_tests()?;
+    Some(Backend::open(BackendChoice::Gpu).expect("the adapter just found opens"))
 }
 
 /// The small dataset the learning and sorting tests train on: shirt, jeans and towel x 3

@@ -4,7 +4,6 @@ use crate::llc::{blob_descriptors, fitted_codebook};
 use crate::support::{agreement, engine_or_skip, l1, HISTOGRAM_L1};
 use clothsort::encoding::{bof_encode, bof_histogram, BofNorm, Codebook};
 use clothsort::error::Error;
-use std::time::Instant;
 
 fn max_difference(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
@@ -81,28 +80,18 @@ fn bof_empty_frame_and_bad_inputs() {
     assert!(input_err(engine.bof_encode(&gpu_codebook, &inf, BofNorm::L2)));
 }
 
-/// GPU (upload, count, normalise, read back) against the CPU, K = 256, 2000 and 20000
-/// descriptors. Printed, not asserted.
+/// Frame-sized and dataset-sized inputs (2000 and 20000 descriptors, K = 256): the same
+/// counts and histograms as the CPU. Speed is in `benches/gpu.rs`.
 #[test]
-fn bof_timing() {
+fn bof_matches_cpu_on_large_inputs() {
     let Some(engine) = engine_or_skip() else { return };
     let codebook = fitted_codebook(256, 25);
     let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
     for n in [2000, 20000] {
         let frame = blob_descriptors(n, 25, 11, 8);
-        engine.bof_encode(&gpu_codebook, &frame, BofNorm::L1).unwrap();
-        let start = Instant::now();
         let gpu = engine.bof_encode(&gpu_codebook, &frame, BofNorm::L1).unwrap();
-        let gpu_time = start.elapsed();
-        let start = Instant::now();
         let cpu = bof_encode(&codebook, &frame, BofNorm::L1).unwrap();
-        let cpu_time = start.elapsed();
-        println!(
-            "bof timing n={n} K=256 on {}: GPU {:.1} ms (incl. transfers), CPU {:.1} ms; L1 {:.2e}",
-            engine.adapter_name(),
-            gpu_time.as_secs_f64() * 1e3,
-            cpu_time.as_secs_f64() * 1e3,
-            l1(&gpu, &cpu)
-        );
+        let distance = l1(&gpu, &cpu);
+        assert!(distance <= HISTOGRAM_L1, "n={n}: L1 {distance}");
     }
 }

@@ -8,7 +8,6 @@ use clothsort::encoding::{
 use clothsort::error::Error;
 use clothsort::gpu::{GpuCodebook, GpuEngine};
 use kernels_ref::rng::SplitMix64;
-use std::time::Instant;
 
 /// Per-descriptor coefficients may differ from the CPU's f64 ones by this much.
 const COEFFICIENT_ABSOLUTE: f64 = 1e-3;
@@ -198,31 +197,20 @@ fn llc_bad_inputs_are_errors() {
     assert!(param_err(engine.llc_encode(&gpu_codebook, &nine, &[0.0; 25])));
 }
 
-/// GPU (upload, encode, read back) against the CPU twin for a typical frame (~2000 BSP
-/// descriptors) and a large one (~20000), K = 256. Printed, not asserted.
+/// Frame-sized and dataset-sized inputs (2000 and 20000 descriptors, K = 256): the pooled
+/// codes agree with the CPU's within the conformance tolerances. Speed is in
+/// `benches/gpu.rs`.
 #[test]
-fn llc_timing() {
+fn llc_matches_cpu_on_large_inputs() {
     let Some(engine) = engine_or_skip() else { return };
     let codebook = fitted_codebook(256, 25);
     let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
     let params = LlcParams::new().check().unwrap();
     for n in [2000, 20000] {
         let frame = blob_descriptors(n, 25, 11, 7);
-        engine.llc_encode(&gpu_codebook, &params, &frame).unwrap(); // warm-up: pipelines
-        let start = Instant::now();
         let gpu = engine.llc_encode(&gpu_codebook, &params, &frame).unwrap();
-        let gpu_time = start.elapsed();
-        let start = Instant::now();
         let cpu = llc_encode(&params, &codebook, &frame).unwrap();
-        let cpu_time = start.elapsed();
-        println!(
-            "llc timing n={n} K=256 on {}: GPU {:.1} ms (incl. transfers), CPU {:.1} ms; \
-             L1 {:.2e}, max |diff| {:.2e}",
-            engine.adapter_name(),
-            gpu_time.as_secs_f64() * 1e3,
-            cpu_time.as_secs_f64() * 1e3,
-            l1(&gpu, &cpu),
-            max_difference(&gpu, &cpu)
-        );
+        let distance = l1(&gpu, &cpu);
+        assert!(distance <= HISTOGRAM_L1, "n={n}: L1 {distance}");
     }
 }

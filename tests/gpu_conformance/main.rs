@@ -1,8 +1,8 @@
 //! The GPU stages against their CPU twins in `kernels_ref`, one module per shader.
 //!
 //! Shader validation needs no GPU. The stage tests need a wgpu adapter (lavapipe will do:
-//! `apt-get install mesa-vulkan-drivers`); without one they print a note and pass, except
-//! when `CI=true`, where a missing adapter is a failure.
+//! `apt-get install mesa-vulkan-drivers`); without one they fail, unless
+//! `CLOTHSORT_SKIP_GPU_TESTS=1` says so on purpose (then they print a note and pass).
 
 mod bof;
 mod bsp;

@@ -15,18 +15,10 @@ pub const CLASS_AGREEMENT: f64 = 0.999;
 /// Normalised histograms: at most this L1 distance.
 pub const HISTOGRAM_L1: f64 = 1e-3;
 
-/// The engine, or `None` (after a note) when this machine has no adapter and is not CI.
+/// The engine; a missing adapter fails the test unless `CLOTHSORT_SKIP_GPU_TESTS=1`
+/// ([`clothsort::gpu::engine_for_tests`]).
 pub fn engine_or_skip() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(engine) => Some(engine),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("CI=true but no GPU adapter: {e}")
-        }
-        Err(e) => {
-            eprintln!("note: skipping GPU conformance test: {e}");
-            None
-        }
-    }
+    clothsort::gpu::engine_for_tests()
 }
 
 /// How far a GPU float map is from its CPU twin.

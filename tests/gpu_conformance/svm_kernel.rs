@@ -7,7 +7,6 @@ use clothsort::classifier::svm::{self, Kernel, Multiclass, SvmModel, SvmParams};
 use clothsort::classifier::{Classifier, Samples};
 use clothsort::error::Error;
 use kernels_ref::rng::SplitMix64;
-use std::time::Instant;
 
 /// The fused feature length of the paper's BSP + FINDDD vectors.
 const FEATURES: usize = 539;
@@ -151,30 +150,20 @@ fn svm_bad_inputs_are_errors() {
     assert!(engine.svm_kernel_values(&svs, &[]).unwrap().is_empty());
 }
 
-/// One frame (one query) and a batch of 1000 against 300 SVs of 539 features, GPU incl.
-/// transfers vs the CPU loop. Printed, not asserted.
+/// A batch the size of a thousand queries against 300 support vectors (the robot's and a
+/// dataset's extremes): the same values as the CPU at that size too. Speed is in
+/// `benches/gpu.rs`.
 #[test]
-fn svm_kernel_timing() {
+fn kernel_values_match_cpu_on_large_batches() {
     let Some(engine) = engine_or_skip() else { return };
     let kernel = Kernel::rbf_per_feature(10.0);
     let svs = rows(300, 5);
     let gpu_svs = engine.upload_support_vectors(kernel, FEATURES, &svs).unwrap();
     for m in [1, 1000] {
         let queries = rows(m, 6);
-        engine.svm_kernel_values(&gpu_svs, &queries).unwrap();
-        let start = Instant::now();
         let gpu = engine.svm_kernel_values(&gpu_svs, &queries).unwrap();
-        let gpu_time = start.elapsed();
-        let start = Instant::now();
         let cpu = cpu_values(kernel, &svs, &queries);
-        let cpu_time = start.elapsed();
-        println!(
-            "svm kernel timing m={m} x 300 SVs x {FEATURES} on {}: GPU {:.2} ms (incl. \
-             transfers), CPU {:.2} ms (one thread); {:?}",
-            engine.adapter_name(),
-            gpu_time.as_secs_f64() * 1e3,
-            cpu_time.as_secs_f64() * 1e3,
-            float_diff(&gpu, &cpu)
-        );
+        assert_eq!(gpu.len(), m * 300);
+        assert_maps_close(&format!("svm kernel, {m} queries"), &gpu, &cpu);
     }
 }
