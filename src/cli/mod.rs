@@ -44,7 +44,8 @@ pub struct Cli {
 pub enum Command {
     /// Per-frame features of one depth map, as one JSON object on stdout.
     Features(FeaturesArgs),
-    /// Runs `features` on the bundled real depth maps and prints a summary.
+    /// The main job on embedded data: synthesises a small dataset, cross-validates L-S-T-B
+    /// by item, trains a model and classifies the three bundled real depth maps with it.
     Demo(DemoArgs),
     /// Per-frame features of a whole dataset (resumable, shardable) into a folder.
     Extract(ExtractArgs),
