@@ -29,6 +29,15 @@ fn concatenated() -> ClassifierSettings {
     ClassifierSettings { fusion: Fusion::Concatenate, ..Default::default() }
 }
 
+/// `f` on the tuning problem of rows `x` and labels `y` (3 classes, the [`layout`] blocks),
+/// every row its own item, no outer test item.
+fn on_problem<R>(x: &Samples, y: &[usize], f: impl FnOnce(&TuneProblem) -> R) -> R {
+    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
+    let items: Vec<&str> = items.iter().map(String::as_str).collect();
+    let (none, layout) = (BTreeSet::new(), layout());
+    f(&TuneProblem { x, layout: &layout, y, n_classes: 3, items: &items, outer_test_items: &none })
+}
+
 /// Test accuracy of an SVM RBF (`base`) trained on `train` with `choice` applied (or as it
 /// is); `cols` picks the columns, whose blocks are `lengths` long.
 fn accuracy(
@@ -63,62 +72,47 @@ use std::ops::Range;
 fn tuning_weights_the_informative_block_up_and_matches_it_alone() {
     let (x, y) = informative_and_noise(5, 240, 3.0);
     let (xt, yt) = informative_and_noise(6, 600, 3.0);
-    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
-    let items: Vec<&str> = items.iter().map(String::as_str).collect();
-    let none = BTreeSet::new();
-    let p = TuneProblem {
-        x: &x,
-        layout: &layout(),
-        y: &y,
-        n_classes: 3,
-        items: &items,
-        outer_test_items: &none,
-    };
-    for base in [concatenated(), ClassifierSettings::default()] {
-        let choice = tune(&p, &base, &TuneSettings::default(), 9).unwrap();
-        assert!(choice.inner_accuracy >= choice.default_accuracy);
-        let (train, test) = ((&x, &y[..]), (&xt, &yt[..]));
-        let tuned = accuracy(&base, train, test, (0..44, &[4, 40]), Some(&choice));
-        let fused = accuracy(&base, train, test, (0..44, &[4, 40]), None);
-        let alone = accuracy(&base, train, test, (0..4, &[4]), None);
-        let noise = accuracy(&base, train, test, (4..44, &[40]), None);
-        eprintln!("{base:?}: tuned {tuned} fused {fused} informative {alone} noise {noise}");
-        let w = &choice.weights.weights;
-        if base.averages_kernels() {
-            // The noise block's kernel is near-constant (every pair about as far apart), so
-            // averaging it in costs little even untuned.
-            assert!(fused >= alone - 0.05, "averaged {fused} vs the informative block {alone}");
-            assert!(w[0] >= w[1], "informative {} vs noise {}", w[0], w[1]);
-        } else {
-            assert!(fused < alone - 0.1, "the noise block must hurt the concatenation: {fused}");
-            assert!(w[0] > w[1], "informative {} vs noise {}", w[0], w[1]);
+    on_problem(&x, &y, |p| {
+        for base in [concatenated(), ClassifierSettings::default()] {
+            let choice = tune(p, &base, &TuneSettings::default(), 9).unwrap();
+            assert!(choice.inner_accuracy >= choice.default_accuracy);
+            let (train, test) = ((&x, &y[..]), (&xt, &yt[..]));
+            let tuned = accuracy(&base, train, test, (0..44, &[4, 40]), Some(&choice));
+            let fused = accuracy(&base, train, test, (0..44, &[4, 40]), None);
+            let alone = accuracy(&base, train, test, (0..4, &[4]), None);
+            let noise = accuracy(&base, train, test, (4..44, &[40]), None);
+            eprintln!("{base:?}: tuned {tuned} fused {fused} informative {alone} noise {noise}");
+            let w = &choice.weights.weights;
+            if base.averages_kernels() {
+                // The noise block's kernel is near-constant (every pair about as far apart), so
+                // averaging it in costs little even untuned.
+                assert!(fused >= alone - 0.05, "averaged {fused} vs the informative block {alone}");
+                assert!(w[0] >= w[1], "informative {} vs noise {}", w[0], w[1]);
+            } else {
+                assert!(
+                    fused < alone - 0.1,
+                    "the noise block must hurt the concatenation: {fused}"
+                );
+                assert!(w[0] > w[1], "informative {} vs noise {}", w[0], w[1]);
+            }
+            assert!(tuned >= alone.max(noise) - 0.01, "tuned {tuned}, best single block {alone}");
         }
-        assert!(tuned >= alone.max(noise) - 0.01, "tuned {tuned}, best single block {alone}");
-    }
+    })
 }
 
 #[test]
 fn the_linear_svm_is_tuned_without_gamma_and_forests_are_refused() {
     let (x, y) = informative_and_noise(7, 90, 1.5);
-    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
-    let items: Vec<&str> = items.iter().map(String::as_str).collect();
-    let none = BTreeSet::new();
-    let p = TuneProblem {
-        x: &x,
-        layout: &layout(),
-        y: &y,
-        n_classes: 3,
-        items: &items,
-        outer_test_items: &none,
-    };
-    let linear = ClassifierSettings { kind: ClassifierKind::SvmLinear, ..Default::default() };
-    let s = TuneSettings { sweeps: 1, ..TuneSettings::default() };
-    let choice = tune(&p, &linear, &s, 1).unwrap();
-    assert_eq!(choice.gamma, None);
-    assert!(s.c_steps.iter().any(|&e| choice.c == 10.0 * 2f64.powi(e)), "{}", choice.c);
-    let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..Default::default() };
-    let e = tune(&p, &rf, &s, 1).unwrap_err().to_string();
-    assert!(e.contains("--tune") && e.contains("rf"), "{e}");
+    on_problem(&x, &y, |p| {
+        let linear = ClassifierSettings { kind: ClassifierKind::SvmLinear, ..Default::default() };
+        let s = TuneSettings { sweeps: 1, ..TuneSettings::default() };
+        let choice = tune(p, &linear, &s, 1).unwrap();
+        assert_eq!(choice.gamma, None);
+        assert!(s.c_steps.iter().any(|&e| choice.c == 10.0 * 2f64.powi(e)), "{}", choice.c);
+        let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..Default::default() };
+        let e = tune(p, &rf, &s, 1).unwrap_err().to_string();
+        assert!(e.contains("--tune") && e.contains("rf"), "{e}");
+    })
 }
 
 #[test]
@@ -353,33 +347,24 @@ fn eval_with_tune_reports_a_choice_per_split_on_item_folds() {
 #[test]
 fn the_defaults_are_kept_unless_clearly_beaten() {
     let (x, y) = informative_and_noise(5, 120, 3.0);
-    let items: Vec<String> = (0..x.rows()).map(|r| format!("row{r}")).collect();
-    let items: Vec<&str> = items.iter().map(String::as_str).collect();
-    let none = BTreeSet::new();
-    let p = TuneProblem {
-        x: &x,
-        layout: &layout(),
-        y: &y,
-        n_classes: 3,
-        items: &items,
-        outer_test_items: &none,
-    };
-    let base = concatenated();
-    // No gain is enough: the defaults, exactly.
-    let strict = TuneSettings { min_gain_se: 1e9, ..TuneSettings::default() };
-    let kept = tune(&p, &base, &strict, 9).unwrap();
-    assert!(kept.kept_defaults);
-    assert_eq!((kept.c, kept.gamma), (10.0, Some(10.0 / 44.0)));
-    assert_eq!(kept.weights.weights, [1.0, 1.0]);
-    assert_eq!(kept.inner_accuracy, kept.default_accuracy);
-    // Any gain is enough: the search's best point, which beats the defaults here by far
-    // more than one standard error (the noise block dominates the concatenation).
-    let eager = TuneSettings { min_gain_se: 0.0, ..TuneSettings::default() };
-    let best = tune(&p, &base, &eager, 9).unwrap();
-    let one_se = tune(&p, &base, &TuneSettings::default(), 9).unwrap();
-    assert!(!best.kept_defaults && !one_se.kept_defaults);
-    let se = (best.default_accuracy * (1.0 - best.default_accuracy) / 120.0).sqrt();
-    assert!(best.inner_accuracy - best.default_accuracy >= se, "{best:?}");
-    assert_eq!((one_se.c, one_se.gamma, &one_se.weights), (best.c, best.gamma, &best.weights));
-    assert!(TuneSettings { min_gain_se: -1.0, ..TuneSettings::default() }.check().is_err());
+    on_problem(&x, &y, |p| {
+        let base = concatenated();
+        // No gain is enough: the defaults, exactly.
+        let strict = TuneSettings { min_gain_se: 1e9, ..TuneSettings::default() };
+        let kept = tune(p, &base, &strict, 9).unwrap();
+        assert!(kept.kept_defaults);
+        assert_eq!((kept.c, kept.gamma), (10.0, Some(10.0 / 44.0)));
+        assert_eq!(kept.weights.weights, [1.0, 1.0]);
+        assert_eq!(kept.inner_accuracy, kept.default_accuracy);
+        // Any gain is enough: the search's best point, which beats the defaults here by far
+        // more than one standard error (the noise block dominates the concatenation).
+        let eager = TuneSettings { min_gain_se: 0.0, ..TuneSettings::default() };
+        let best = tune(p, &base, &eager, 9).unwrap();
+        let one_se = tune(p, &base, &TuneSettings::default(), 9).unwrap();
+        assert!(!best.kept_defaults && !one_se.kept_defaults);
+        let se = (best.default_accuracy * (1.0 - best.default_accuracy) / 120.0).sqrt();
+        assert!(best.inner_accuracy - best.default_accuracy >= se, "{best:?}");
+        assert_eq!((one_se.c, one_se.gamma, &one_se.weights), (best.c, best.gamma, &best.weights));
+        assert!(TuneSettings { min_gain_se: -1.0, ..TuneSettings::default() }.check().is_err());
+    })
 }
