@@ -2,6 +2,7 @@
 //! LBP, SI, TSD (L-S-T-B = 256 + 232 + 9 + 100 = 597 dimensions by default), then the FINDDD
 //! baseline's bag of features when asked for.
 
+use crate::alignment::{ColumnMoments, MomentAlignment};
 use crate::classifier::Samples;
 use crate::dataset::FrameRecord;
 use crate::encoding::{
@@ -293,6 +294,14 @@ pub struct FeatureEncoder {
     /// Multipliers of the scaled blocks chosen by `--tune` (absent: every block weight 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub block_weights: Option<crate::tune::BlockWeights>,
+    /// The training frames' raw column moments, what [`Self::adapt_to`] aligns onto (absent
+    /// in models from before 2026-12-22, which cannot be adapted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_moments: Option<ColumnMoments>,
+    /// Sensor adaptation ([`crate::alignment`]), applied to every frame's raw fused vector
+    /// before the scaler (absent: frames are taken as they come).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<MomentAlignment>,
 }
 
 impl FeatureEncoder {
@@ -342,6 +351,8 @@ impl FeatureEncoder {
             encoding: settings.encoding,
             scaler,
             block_weights: None,
+            source_moments: (raw.rows() >= 2).then(|| ColumnMoments::fit(&raw)).transpose()?,
+            adaptation: None,
         };
         Ok((encoder, scaled, raw))
     }
@@ -356,18 +367,42 @@ impl FeatureEncoder {
         let llc = self.llc.clone().check()?;
         let finddd = self.local().finddd_code(frame, &llc)?;
         let codes = LocalCodes { bsp: bsp_code, finddd: finddd.as_deref() };
-        let row = fuse(&self.blocks, frame, &codes);
+        let mut row = fuse(&self.blocks, frame, &codes);
+        if let Some(a) = &self.adaptation {
+            a.align_row(&mut row);
+        }
         Ok(self.weighted(self.scaler.transform(&Samples::from_rows(&[row]))?))
     }
 
-    /// The scaled classifier inputs of `frames`.
+    /// The scaled classifier inputs of `frames` (adapted first, when the encoder is).
     pub fn encode(&self, frames: &[&FrameRecord]) -> Result<Samples> {
+        let mut raw = self.raw(frames)?;
+        if let Some(a) = &self.adaptation {
+            raw = a.align(&raw)?;
+        }
+        Ok(self.weighted(self.scaler.transform(&raw)?))
+    }
+
+    /// The fused vectors of `frames` before adaptation and scaling.
+    pub fn raw(&self, frames: &[&FrameRecord]) -> Result<Samples> {
         let llc = self.llc.clone().check()?;
-        Ok(self.weighted(self.scaler.transform(&self.local().fused(
-            &self.blocks,
-            frames,
-            &llc,
-        )?)?))
+        self.local().fused(&self.blocks, frames, &llc)
+    }
+
+    /// Adapts the encoder to the sensor of `frames` (unlabeled: only their features are
+    /// read): from now on every frame's raw vector is moment-matched from these frames'
+    /// moments onto the training frames'. Replaces any earlier adaptation. Errors
+    /// ([`Error::Input`]) for an encoder without training moments or fewer than 2 frames.
+    pub fn adapt_to(&mut self, frames: &[&FrameRecord]) -> Result<()> {
+        let source = self.source_moments.clone().ok_or_else(|| {
+            Error::input(
+                "this model holds no training feature moments (trained before 2026-12-22): \
+                 retrain it to adapt it to a sensor",
+            )
+        })?;
+        let target = ColumnMoments::fit(&self.raw(frames)?)?;
+        self.adaptation = Some(MomentAlignment::new(source, target)?);
+        Ok(())
     }
 
     /// The `(block letter, columns)` of the fused vector (`f` gives the global blocks'

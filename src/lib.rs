@@ -2,6 +2,7 @@
 //!
 //! The stages are defined by the CPU reference crate [`kernels_ref`]; this crate reads inputs,
 //! runs the pipeline, writes results and drives it all from the `clothsort` command line.
+pub mod alignment;
 pub mod backend;
 pub mod bundled;
 pub mod camera;

@@ -163,6 +163,12 @@ impl Model {
         self.encoder.blocks.blocks().contains(&Block::Finddd)
     }
 
+    /// Adapts the model to the sensor that made `frames` (unlabeled; at least 2, better
+    /// 50 or more): see [`crate::alignment`] and [`FeatureEncoder::adapt_to`].
+    pub fn adapt_to(&mut self, frames: &[FrameRecord]) -> Result<()> {
+        self.encoder.adapt_to(&frames.iter().collect::<Vec<_>>())
+    }
+
     /// `(category, score per label)` of one frame.
     pub fn classify(&self, frame: &FrameRecord) -> Result<(String, Vec<f64>)> {
         let x = self.encoder.encode(&[frame])?;

@@ -230,9 +230,17 @@ fn features_records_the_camera_and_fov_scales_with_the_frame() {
 
 #[test]
 fn every_feature_command_takes_the_lens_flags_and_checks_them_once() {
-    for cmd in
-        ["features", "extract", "eval", "train", "classify", "experiments", "sort-scene", "serve"]
-    {
+    for cmd in [
+        "features",
+        "extract",
+        "eval",
+        "train",
+        "classify",
+        "adapt",
+        "experiments",
+        "sort-scene",
+        "serve",
+    ] {
         let help = String::from_utf8(ok(&[cmd, "--help"]).stdout).unwrap();
         assert!(help.contains("--camera <FX,FY,CX,CY>"), "{cmd}: {help}");
         assert!(help.contains("--fov-deg <DEG>"), "{cmd}");
@@ -367,4 +375,68 @@ fn classify_notes_an_assumed_lens_once_and_a_footprint_far_from_the_models() {
         let expected = 7.5f64.to_radians().tan() / 29f64.to_radians().tan();
         assert!((ratio - expected).abs() < 0.06, "{ratio} vs {expected}");
     }
+}
+
+/// The scores of every frame `classify` printed.
+fn scores_of(o: &Output) -> Vec<Vec<f64>> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| {
+            let v: Value = serde_json::from_str(l).unwrap();
+            let scores = v["scores"].as_object().unwrap();
+            scores.values().map(|x| x.as_f64().unwrap()).collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_model_adapted_to_its_own_training_frames_scores_as_before() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = synth(dir.path(), 160, 120);
+    let (model, adapted) = (dir.path().join("m.model"), dir.path().join("a.model"));
+    let cache = dir.path().join("cache");
+    // One-versus-rest: the scores are decision values, which any change of the inputs moves
+    // (one-versus-one scores are votes).
+    let learn =
+        ["--blocks", "L,S,T", "--multiclass", "ovr", "--cache", s(&cache), "--backend", "cpu"];
+    ok(&[&["train", "--manifest", s(&manifest), "--out", s(&model)][..], &learn[..]].concat());
+    let base = manifest.parent().unwrap();
+    let rows: Vec<Vec<String>> = std::fs::read_to_string(&manifest)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    assert_eq!(rows.len(), 4);
+    let paths: Vec<PathBuf> =
+        rows.iter().flat_map(|r| [base.join(&r[0]), base.join(&r[1])]).collect();
+    let mut frames: Vec<&str> = Vec::new();
+    for pair in paths.chunks(2) {
+        frames.extend([s(&pair[0]), "--mask", s(&pair[1])]);
+    }
+    let read = ["--depth-scale", "0.1", "--backend", "cpu"];
+    let o =
+        ok(&[&["adapt", "--model", s(&model), "--out", s(&adapted)][..], &frames, &read].concat());
+    assert!(stderr(&o).contains("on 4 unlabeled frames"), "{}", stderr(&o));
+    // The training frames' own moments: the alignment is the identity, the scores unchanged.
+    let classify = |m: &Path| ok(&[&["classify", "--model", s(m)][..], &frames, &read].concat());
+    let (before, after) = (scores_of(&classify(&model)), scores_of(&classify(&adapted)));
+    assert_eq!(before.len(), 4);
+    for (b, a) in before.iter().zip(&after) {
+        assert!(b.iter().zip(a).all(|(x, y)| (x - y).abs() < 1e-9), "{b:?} vs {a:?}");
+    }
+    // Adapted to two other frames' moments the model is no longer the identity: the first
+    // frame's scores move.
+    let two = &frames[..6];
+    ok(&[&["adapt", "--model", s(&model), "--out", s(&adapted)][..], two, &read].concat());
+    let moved = scores_of(&classify(&adapted));
+    assert!(before[0].iter().zip(&moved[0]).any(|(x, y)| (x - y).abs() > 1e-6));
+    // One frame cannot measure a sensor: a one-line input error naming why.
+    let one =
+        run(&[&["adapt", "--model", s(&model), "--out", s(&adapted)][..], &frames[..3], &read]
+            .concat());
+    assert_eq!(one.status.code(), Some(2));
+    let err = stderr(&one);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("at least 2 depth maps"), "{err}");
 }

@@ -77,6 +77,18 @@ fn assert_close(a: &[f64], b: &[f64], what: &str) {
 /// Split accuracies of training on condition `train` and testing on `test`, recomputed split
 /// by split with `FeatureEncoder` and `ClassifierSettings::fit` on the shared folds.
 fn recompute(all: &[FrameRecord], blocks: &BlockSet, train: &str, test: &str) -> Vec<f64> {
+    recompute_adapted(all, blocks, train, test, false)
+}
+
+/// [`recompute`]; with `adapt`, the encoder is first adapted (`FeatureEncoder::adapt_to`) to
+/// the test condition's frames of the training items.
+fn recompute_adapted(
+    all: &[FrameRecord],
+    blocks: &BlockSet,
+    train: &str,
+    test: &str,
+    adapt: bool,
+) -> Vec<f64> {
     let folds = SharedFolds::new(all, FOLDS, REPEATS, SEED).unwrap();
     let (labels, y) = label_indices(all.iter().map(|f| f.category.as_str()));
     let mut accuracies = Vec::new();
@@ -91,8 +103,11 @@ fn recompute(all: &[FrameRecord], blocks: &BlockSet, train: &str, test: &str) ->
             };
             let (tr, te) = (on(train, false), on(test, true));
             let frames = |idx: &[usize]| idx.iter().map(|&i| &all[i]).collect::<Vec<_>>();
-            let (encoder, x_train) =
+            let (mut encoder, x_train) =
                 FeatureEncoder::fit(&frames(&tr), blocks, &codebook(), seed).unwrap();
+            if adapt {
+                encoder.adapt_to(&frames(&on(test, false))).unwrap();
+            }
             let y_train: Vec<usize> = tr.iter().map(|&i| y[i]).collect();
             let classifier = ClassifierSettings { seed, ..ClassifierSettings::default() };
             let lengths: Vec<usize> =
@@ -274,4 +289,45 @@ fn robustness_matrices_match_eval_on_shared_folds_and_reuse_the_cache() {
     let unknown = robustness(&manifest, &out, &["--conditions", "xtion,kinect"]);
     assert_eq!(unknown.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&unknown.stderr).contains("`kinect` is not in the manifest"));
+}
+
+#[test]
+fn adapted_cells_are_the_encoders_adaptation_and_the_diagonal_is_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = dataset(dir.path());
+    let (plain, adapted) = (dir.path().join("plain"), dir.path().join("adapted"));
+    let sets = ["--blocks-list", "L-S-T-B,L"];
+    for (out, extra) in [(&plain, &sets[..]), (&adapted, &[&sets[..], &["--adapt"]].concat()[..])] {
+        let run = robustness(&manifest, out, extra);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    }
+    let (p, a) = (read_json(&plain.join("report.json")), read_json(&adapted.join("report.json")));
+    assert_eq!((&p["protocol"]["adapt"], &a["protocol"]["adapt"]), (&false.into(), &true.into()));
+    let md = std::fs::read_to_string(adapted.join("report.md")).unwrap();
+    assert!(md.contains("Sensor adaptation on"), "{md}");
+    // A model meeting its own condition is not adapted.
+    for c in ["stereo", "xtion"] {
+        for blocks in ["L-S-T-B", "L"] {
+            let acc = |j: &Value| cell(j, blocks, c, c)["split_accuracies"].clone();
+            assert_eq!(acc(&p), acc(&a), "{blocks} {c} -> {c}");
+        }
+    }
+    // Across conditions: the library encoder adapted to the test condition's frames of the
+    // training items, split by split.
+    let m = Manifest::read(&manifest).unwrap();
+    let all = load_frames(
+        &m,
+        manifest.parent().unwrap(),
+        &adapted.join("features"),
+        &CheckedParams::default(),
+        &Backend::cpu(),
+        2,
+        1 << 26,
+    )
+    .unwrap();
+    for (blocks, train, test) in [("L-S-T-B", "stereo", "xtion"), ("L", "xtion", "stereo")] {
+        let want = recompute_adapted(&all, &blocks.parse().unwrap(), train, test, true);
+        let got = floats(&cell(&a, blocks, train, test)["split_accuracies"]);
+        assert_close(&got, &want, &format!("adapted {blocks} {train} -> {test}"));
+    }
 }

@@ -44,6 +44,10 @@ impl Samples {
         &self.data
     }
 
+    pub fn data_mut(&mut self) -> &mut [f64] {
+        &mut self.data
+    }
+
     /// The rows `indices`, in that order.
     pub fn select(&self, indices: &[usize]) -> Samples {
         let mut data = Vec::with_capacity(indices.len() * self.cols);

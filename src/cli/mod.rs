@@ -13,6 +13,7 @@ use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;
 use std::path::{Path, PathBuf};
 
+mod adapt;
 mod camera;
 mod check_gpu;
 mod experiments;
@@ -57,6 +58,9 @@ pub enum Command {
     Train(TrainArgs),
     /// Categories of depth maps, one JSON line each, with a trained model.
     Classify(ClassifyArgs),
+    /// Adapts a trained model to another sensor from unlabeled depth maps of it (moment
+    /// matching of the raw features; see docs/robustness.md).
+    Adapt(adapt::AdaptArgs),
     /// The paper's comparisons (Tables I-III, codebook-size curve) on a dataset, into a report.
     Experiments(ExperimentsArgs),
     /// Train-condition x test-condition accuracy matrices (conditions: the manifest's
@@ -205,6 +209,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => learn::eval_command(&a),
         Command::Train(a) => learn::train_command(&a),
         Command::Classify(a) => learn::classify_command(&a),
+        Command::Adapt(a) => adapt::adapt_command(&a),
         Command::Experiments(a) => experiments::experiments_command(&a),
         Command::Robustness(a) => robustness::robustness_command(&a),
         Command::SortScene(a) => sort::sort_scene_command(&a),

@@ -46,6 +46,11 @@ pub struct RobustnessArgs {
     /// Descriptors sampled to learn each FINDDD codebook.
     #[arg(long, default_value_t = crate::fusion::FINDDD_SAMPLE)]
     pub finddd_codebook_sample: usize,
+    /// Sensor adaptation: before a model meets another condition, moment-match that
+    /// condition's raw features to the training frames' (mean and std per column, measured
+    /// on its frames of the training items, labels unused; see docs/robustness.md).
+    #[arg(long)]
+    pub adapt: bool,
     #[command(flatten)]
     pub compute: ComputeArgs,
 }
@@ -73,6 +78,7 @@ impl RobustnessArgs {
             jobs: jobs(self.compute.jobs)?,
             max_pixels: self.compute.max_pixels,
             show_progress: true,
+            adapt: self.adapt,
         };
         s.check()?;
         Ok(s)

@@ -33,10 +33,14 @@ pub fn frames_fingerprint(frames: &[FrameRecord]) -> u32 {
 
 /// The folder of the tasks computed with `s` on frames of fingerprint `data`.
 pub fn cells_dir(out: &Path, s: &RobustnessSettings, data: u32) -> PathBuf {
-    let what = serde_json::json!({
+    let mut what = serde_json::json!({
         "classifier": s.classifier, "codebook": s.codebook, "folds": s.folds, "seed": s.seed,
         "data": data, "version": 1,
     });
+    // Only when on, so that the tasks of runs before adaptation existed stay valid.
+    if s.adapt {
+        what["adapt"] = true.into();
+    }
     let key = crc32fast::hash(what.to_string().as_bytes());
     out.join("cells").join(format!("{key:08x}"))
 }

@@ -22,6 +22,7 @@ mod split;
 
 pub use split::{condition_split, ConditionSplit};
 
+use crate::alignment::{ColumnMoments, MomentAlignment};
 use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::classifier::Samples;
@@ -63,6 +64,11 @@ pub struct RobustnessSettings {
     pub jobs: usize,
     pub max_pixels: u64,
     pub show_progress: bool,
+    /// Sensor adaptation ([`crate::alignment`]): before a model meets another condition's
+    /// test frames, their raw features are moment-matched to the training frames, with the
+    /// moments of that condition's frames of the *training* items (unlabeled: their labels
+    /// are not read, and no test frame is used).
+    pub adapt: bool,
 }
 
 /// L-S-T-B, L-S-T and each of B, L, S, T: the fused vector, its global part and its blocks.
@@ -321,9 +327,18 @@ impl Context<'_> {
                 self.conditions[train]
             )));
         }
-        // The frames encoded: the training frames, then every condition's test frames.
-        let encoded: Vec<usize> =
-            training.iter().chain(split.test.iter().flatten()).copied().collect();
+        // The frames encoded: the training frames, every condition's test frames, then (to
+        // adapt) the other conditions' frames of the training items, whose labels are unused.
+        let references: Vec<&[usize]> = (0..self.conditions.len())
+            .map(|c| if s.adapt && c != train { &split.train[c][..] } else { &[][..] })
+            .collect();
+        let tested = training.len() + split.test.iter().map(Vec::len).sum::<usize>();
+        let encoded: Vec<usize> = training
+            .iter()
+            .chain(split.test.iter().flatten())
+            .chain(references.iter().copied().flatten())
+            .copied()
+            .collect();
         let wants = |b: Block| blocks.iter().any(|set| set.contains(b));
         let c = &s.codebook;
         let llc = c.llc.clone().check()?;
@@ -352,7 +367,19 @@ impl Context<'_> {
                     Samples::from_rows(&rows)
                 };
                 let raw_train = fused(0..training.len());
-                let raw_test = fused(training.len()..encoded.len());
+                let mut raw_test = fused(training.len()..tested);
+                if s.adapt {
+                    let mut reference_at = tested;
+                    let mut test_at = 0;
+                    for (test, reference) in split.test.iter().zip(&references) {
+                        if !reference.is_empty() {
+                            let target = fused(reference_at..reference_at + reference.len());
+                            adapt_rows(&raw_train, &target, &mut raw_test, test_at, test.len())?;
+                        }
+                        reference_at += reference.len();
+                        test_at += test.len();
+                    }
+                }
                 let scaler = MinMaxScaler::fit(&raw_train)?;
                 let x_train = scaler.transform(&raw_train)?;
                 let x_test = scaler.transform(&raw_test)?;
@@ -414,6 +441,22 @@ impl Context<'_> {
         let book = fit_descriptor_codebook(&frames, d, atoms, sample, seed)?;
         encoded.par_iter().map(|&f| local_code(&book, d, encoding, llc, &self.frames[f])).collect()
     }
+}
+
+/// Moment-matches rows `at..at + n` of `rows` from the `target` frames onto `source`.
+fn adapt_rows(
+    source: &Samples,
+    target: &Samples,
+    rows: &mut Samples,
+    at: usize,
+    n: usize,
+) -> Result<()> {
+    let alignment = MomentAlignment::new(ColumnMoments::fit(source)?, ColumnMoments::fit(target)?)?;
+    let cols = rows.cols();
+    for row in rows.data_mut()[at * cols..(at + n) * cols].chunks_exact_mut(cols.max(1)) {
+        alignment.align_row(row);
+    }
+    Ok(())
 }
 
 /// The matrices from every task's outcome.

@@ -123,7 +123,7 @@ fn markdown(s: &RobustnessSummary, manifest: &Path, set: &RobustnessSettings) ->
          classifier ({}, C = {}, fusion {}) are learned on the training items' frames of the train \
          condition (rows) and tested on the test items' frames of the test condition \
          (columns): no item is ever tested after being trained on, in any condition. \
-         Accuracy (%): mean ± std over the repeats (one repeat: over its folds).\n",
+         Accuracy (%): mean ± std over the repeats (one repeat: over its folds).{}\n",
         manifest.display(),
         s.frames,
         conditions.join(", "),
@@ -133,6 +133,13 @@ fn markdown(s: &RobustnessSummary, manifest: &Path, set: &RobustnessSettings) ->
         set.classifier.kind.name(),
         set.classifier.c,
         if set.classifier.averages_kernels() { "average" } else { "concat" },
+        if set.adapt {
+            " Sensor adaptation on: before a model meets another condition, that \
+             condition's raw features are moment-matched to the training frames' (mean and \
+             std per column, measured on its frames of the training items, labels unused)."
+        } else {
+            ""
+        },
     );
     for m in &s.matrices {
         let name = m.blocks.name();
@@ -275,6 +282,7 @@ fn to_json(s: &RobustnessSummary, manifest: &Path, set: &RobustnessSettings) -> 
         "protocol": {
             "folds": set.folds, "repeats": set.repeats, "seed": set.seed, "split": "item",
             "folds_fingerprints": s.folds, "classifier": set.classifier, "codebook": set.codebook,
+            "adapt": set.adapt,
         },
         "matrices": matrices,
         "mean_drop": overall,
