@@ -37,18 +37,15 @@ pub struct Check {
     /// paired (a pixel finite on one side only).
     pub value: f64,
     pub limit: f64,
-    /// False where the value does not apply (BSP or FINDDD descriptors of two sets of
-    /// different sizes): the check then passes on the count alone.
-    pub compared: bool,
 }
 
 impl Check {
     fn new(name: &'static str, value: f64, limit: f64) -> Check {
-        Check { name, value, limit, compared: true }
+        Check { name, value, limit }
     }
 
     pub fn passed(&self) -> bool {
-        !self.compared || self.value <= self.limit
+        self.value <= self.limit
     }
 }
 
@@ -107,24 +104,58 @@ pub fn compare_frames(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<Check> {
         Check::new("LBP block L1", l1_distance(&gb.lbp, &cb.lbp), 3.0 * DENSE_BLOCK_L1),
         Check::new("TSD block L1", l1_distance(&gb.tsd, &cb.tsd), TSD_L1),
         Check::new("BSP count (relative)", bsp_count, BSP_COUNT_RELATIVE),
-        descriptors("BSP descriptors", &gpu.bsp, &cpu.bsp),
+        descriptors(
+            ("BSP descriptors", "BSP descriptors without a partner (fraction)"),
+            &gpu.bsp,
+            &cpu.bsp,
+        ),
         Check::new(
             "FINDDD regions differing",
             (gpu.finddd.len() as f64 - cpu.finddd.len() as f64).abs(),
             0.0,
         ),
-        descriptors("FINDDD descriptors", &gpu.finddd, &cpu.finddd),
+        descriptors(
+            ("FINDDD descriptors", "FINDDD descriptors without a partner (fraction)"),
+            &gpu.finddd,
+            &cpu.finddd,
+        ),
     ]);
     checks
 }
 
-/// Descriptor by descriptor, when both sides have as many (the same centres or regions);
-/// else not compared, the count check saying how far apart the sets are.
-fn descriptors<const N: usize>(name: &'static str, gpu: &[[f32; N]], cpu: &[[f32; N]]) -> Check {
-    if gpu.len() != cpu.len() {
-        return Check { compared: false, ..Check::new(name, 0.0, FLOAT_RELATIVE) };
+/// Descriptor by descriptor when both sides have as many (the same centres or regions): the
+/// worst scaled difference. When the counts differ (a ridge pixel that moved adds or drops a
+/// patch), every descriptor of the smaller set must still have a partner within
+/// [`FLOAT_RELATIVE`] in the other, but for at most [`BSP_COUNT_RELATIVE`] of them: the check
+/// is then that fraction, under the name `<name> without a partner (fraction)`.
+fn descriptors<const N: usize>(
+    (name, unpaired_name): (&'static str, &'static str),
+    gpu: &[[f32; N]],
+    cpu: &[[f32; N]],
+) -> Check {
+    if gpu.len() == cpu.len() {
+        return Check::new(
+            name,
+            worst_scaled(gpu.as_flattened(), cpu.as_flattened()),
+            FLOAT_RELATIVE,
+        );
     }
-    Check::new(name, worst_scaled(gpu.as_flattened(), cpu.as_flattened()), FLOAT_RELATIVE)
+    Check::new(unpaired_name, unpaired_fraction(gpu, cpu), BSP_COUNT_RELATIVE)
+}
+
+/// The fraction of the smaller of `a` and `b` with no descriptor of the other within
+/// [`FLOAT_RELATIVE`] (scaled as [`worst_scaled`]; by brute force: a few thousand patches a
+/// frame).
+fn unpaired_fraction<const N: usize>(a: &[[f32; N]], b: &[[f32; N]]) -> f64 {
+    let (small, large) = if a.len() <= b.len() { (a, b) } else { (b, a) };
+    if small.is_empty() {
+        return if large.is_empty() { 0.0 } else { 1.0 };
+    }
+    let unpaired = small
+        .iter()
+        .filter(|x| !large.iter().any(|y| worst_scaled(&x[..], &y[..]) <= FLOAT_RELATIVE))
+        .count();
+    unpaired as f64 / small.len() as f64
 }
 
 /// The checks of a model's answer on the GPU against its answer on the CPU for the same
@@ -268,13 +299,22 @@ mod tests {
         }
         assert_eq!(failing(&gpu, &cpu), ["ridge pixels differing (fraction)"]);
 
+        // One descriptor fewer: within 2%, and every other still has its partner.
         let mut gpu = cpu.clone();
-        gpu.bsp.pop();
+        gpu.bsp.remove(3);
         let checks = compare_frames(&gpu, &cpu);
-        let descriptors = checks.iter().find(|c| c.name == "BSP descriptors").unwrap();
-        assert!(!descriptors.compared && descriptors.passed(), "one descriptor fewer is within 2%");
+        let unpaired = "BSP descriptors without a partner (fraction)";
+        let descriptors = checks.iter().find(|c| c.name == unpaired).unwrap();
+        assert_eq!(descriptors.value, 0.0);
+        assert!(failing(&gpu, &cpu).is_empty());
+        // ... but descriptors that differ are still caught when the counts differ.
+        let n = gpu.bsp.len();
+        for d in gpu.bsp.iter_mut().take(n / 20 + 1) {
+            d[0] += 1.0;
+        }
+        assert_eq!(failing(&gpu, &cpu), [unpaired]);
         gpu.bsp.truncate(cpu.bsp.len() * 9 / 10);
-        assert_eq!(failing(&gpu, &cpu), ["BSP count (relative)"]);
+        assert_eq!(failing(&gpu, &cpu), ["BSP count (relative)", unpaired]);
 
         let mut gpu = cpu.clone();
         gpu.blocks.lbp[3] += 0.01;
@@ -294,10 +334,13 @@ mod tests {
     }
 
     #[test]
-    fn a_check_not_compared_passes_on_its_own() {
-        let mut check = Check::new("BSP descriptors", 1.0, FLOAT_RELATIVE);
-        assert!(!check.passed());
-        check.compared = false;
-        assert!(check.passed());
+    fn unpaired_descriptors_are_counted_in_the_smaller_set() {
+        let a = [[1.0f32, 2.0], [3.0, 4.0], [5.0, 6.0]];
+        let b = [[3.00001f32, 4.0], [1.0, 2.0]];
+        assert_eq!(unpaired_fraction(&a, &b), 0.0, "b's two both have partners in a");
+        let c = [[1.0f32, 2.0], [3.1, 4.0]];
+        assert_eq!(unpaired_fraction(&a, &c), 0.5);
+        assert_eq!(unpaired_fraction::<2>(&[], &[]), 0.0);
+        assert_eq!(unpaired_fraction(&a, &[]), 1.0);
     }
 }

@@ -136,12 +136,18 @@ fn the_simulation_empties_every_table_and_scores_each_pick() {
     }
     let (sorted, total) = report.sorted();
     assert_eq!(total, 6);
-    assert!(sorted <= total);
+    // Sorted means: a grasp held and the predicted category was the garment's; the tally
+    // counts exactly those picks, per category and in all.
     for it in &report.iterations {
         assert!((0.0..=1.0).contains(&it.iou));
-        assert!(
-            !it.sorted || (it.grasp_rank.is_some() && it.predicted.as_ref() == Some(&it.category))
-        );
+        let held_and_right = it.grasp_rank.is_some() && it.predicted.as_ref() == Some(&it.category);
+        assert_eq!(it.sorted, held_and_right, "{it:?}");
+    }
+    assert_eq!(sorted, report.iterations.iter().filter(|i| i.sorted).count());
+    for (c, (s, t)) in report.categories.iter().zip(&report.per_category) {
+        let of_c = report.iterations.iter().filter(|i| &i.category == c);
+        assert_eq!(*t, of_c.clone().count(), "{c}");
+        assert_eq!(*s, of_c.filter(|i| i.sorted).count(), "{c}");
     }
     assert!(report.mean_iou() > 0.5, "targets match their garments: IoU {}", report.mean_iou());
     let md = report.markdown();

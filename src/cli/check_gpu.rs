@@ -119,11 +119,7 @@ fn report_text(adapter: &str, reports: &[FrameReport]) -> String {
             r.name, r.cpu_ms, r.gpu_ms
         );
         for c in &r.checks {
-            let verdict = match (c.compared, c.passed()) {
-                (false, _) => "not compared (counts differ)",
-                (true, true) => "ok",
-                (true, false) => "FAILED",
-            };
+            let verdict = if c.passed() { "ok" } else { "FAILED" };
             let (value, limit) = (number(c.value), number(c.limit));
             out += &format!("  {:<36} {value:>9}  limit {limit:>6}  {verdict}\n", c.name);
         }
@@ -155,7 +151,7 @@ fn report_json(adapter: &str, reports: &[FrameReport]) -> serde_json::Value {
                 // serde_json writes an infinite value as null.
                 "checks": r.checks.iter().map(|c| json!({
                     "name": c.name, "value": c.value, "limit": c.limit,
-                    "compared": c.compared, "passed": c.passed(),
+                    "passed": c.passed(),
                 })).collect::<Vec<_>>(),
             })
         })

@@ -475,6 +475,53 @@ mod tests {
     }
 
     #[test]
+    fn coefficients_solve_the_constrained_least_squares_densely() {
+        // LLC's analytic code (Wang et al. 2010, eq. 4 with the paper's regulariser):
+        // minimise |x - sum_i w_i b_i|^2 + beta trace(C) |w|^2 subject to sum_i w_i = 1 over
+        // the k nearest atoms. With z_i = b_i - x this is w^T A w, A = C + beta trace(C) I,
+        // whose KKT system [2A 1; 1^T 0] [w; l] = [0; 1] is solved here by a dense LU, at the
+        // default beta, for descriptors off their atoms' span (25-D, 5 atoms).
+        let (dim, k) = (25, 5);
+        let codebook = random_codebook(40, dim, 11);
+        let params = LlcParams::new().weighting(AtomWeighting::None).check().unwrap();
+        assert_eq!(params.beta(), 1e-4);
+        for x in random_rows(20, dim, 12).chunks_exact(dim) {
+            let mut order: Vec<usize> = (0..40).collect();
+            let d = |j: usize| squared_distance(codebook.atom(j), x);
+            order.sort_by(|&a, &b| d(a).total_cmp(&d(b)));
+            let nearest = &order[..k];
+            let z = |i: usize, e: usize| codebook.atom(nearest[i])[e] as f64 - x[e] as f64;
+            let c =
+                faer::Mat::from_fn(k, k, |i, j| (0..dim).map(|e| z(i, e) * z(j, e)).sum::<f64>());
+            let trace: f64 = (0..k).map(|i| c[(i, i)]).sum();
+            let kkt = faer::Mat::from_fn(k + 1, k + 1, |i, j| match (i < k, j < k) {
+                (true, true) => 2.0 * (c[(i, j)] + if i == j { 1e-4 * trace } else { 0.0f64 }),
+                (true, false) | (false, true) => 1.0,
+                (false, false) => 0.0,
+            });
+            let rhs = faer::Mat::from_fn(k + 1, 1, |i, _| if i == k { 1.0 } else { 0.0 });
+            let solution = faer::linalg::solvers::Solve::solve(&kkt.partial_piv_lu(), &rhs);
+            let code = llc_code(&params, &codebook, x).unwrap();
+            let mut atoms = code.atoms.clone();
+            atoms.sort_unstable();
+            let mut want: Vec<usize> = nearest.to_vec();
+            want.sort_unstable();
+            assert_eq!(atoms, want, "the k nearest atoms");
+            for (i, &j) in nearest.iter().enumerate() {
+                let at = code.atoms.iter().position(|&a| a == j).unwrap();
+                let (got, dense) = (code.coefficients[at], solution[(i, 0)]);
+                assert!(
+                    (got - dense).abs() < 1e-9 * dense.abs().max(1.0),
+                    "atom {j}: {got} vs {dense}"
+                );
+            }
+            // Off the span: the code does not reproduce x.
+            let (error, scale) = reconstruction_error(&codebook, &code, x);
+            assert!(error > 0.1 * scale, "x is off its atoms' span: {error} vs {scale}");
+        }
+    }
+
+    #[test]
     fn descriptor_on_an_atom_codes_as_that_atom() {
         let codebook = random_codebook(32, 25, 4);
         // beta trace(C) on the zero row of atom 7 leaves the other atoms O(beta) weight.

@@ -3,6 +3,7 @@
 use faer::linalg::solvers::DenseSolveCore;
 use faer::{Mat, MatRef, Side};
 use kernels_ref::rng::SplitMix64;
+use std::f64::consts::PI;
 
 use crate::classifier::gp::factorisation::factorise;
 use crate::classifier::gp::laplace::{find_mode, softmax_rows, times_k, WarmStart};
@@ -126,4 +127,83 @@ fn expected_softmax_of_a_point_mass_is_the_softmax() {
     let wide = expected_softmax(&[1.0, 0.0], &[25.0, 0.0, 0.0, 25.0], 2000, 2);
     assert!(wide[0] > 0.5 && wide[0] < 0.6, "{wide:?}");
     assert!((wide.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn log_marginal_likelihood_is_eq_3_44_computed_densely() {
+    // log q(y | X, θ) = −½ f̂ᵀK⁻¹f̂ + yᵀf̂ − Σ_i log Σ_c exp f̂_i^c − ½ log|I + KW| (R&W eq.
+    // 3.44 with |B| = |I + W^½ K W^½| = |I + KW|), from the mode's f̂ alone: K⁻¹f̂ by a dense
+    // inverse (not the search's a), the determinant from the dense Cn x Cn matrices.
+    let (n, n_classes) = (8, 3);
+    let (k, labels) = problem(n, n_classes, 5);
+    let mode = find_mode(k.as_ref(), &labels, n_classes, None).unwrap();
+    let k_big = dense_block_diagonal(k.as_ref(), n_classes);
+    let k_inv = k_big.llt(Side::Lower).unwrap().inverse();
+    let f = Mat::from_fn(n * n_classes, 1, |p, _| mode.latent[(p % n, p / n)]);
+    let quadratic = (f.transpose() * &k_inv * &f)[(0, 0)];
+    let fit: f64 = (0..n)
+        .map(|i| {
+            let row: Vec<f64> = (0..n_classes).map(|c| mode.latent[(i, c)]).collect();
+            row[labels[i]] - row.iter().map(|v| v.exp()).sum::<f64>().ln()
+        })
+        .sum();
+    let pi = softmax_rows(mode.latent.as_ref());
+    let w = dense_w(pi.as_ref(), n, n_classes);
+    let log_det = |m: &Mat<f64>| {
+        let l = m.llt(Side::Lower).unwrap();
+        2.0 * (0..m.nrows()).map(|i| l.L()[(i, i)].ln()).sum::<f64>()
+    };
+    let log_det_b = log_det(&k_big) + log_det(&(&k_inv + &w));
+    let dense = -0.5 * quadratic + fit - 0.5 * log_det_b;
+    assert!(
+        (mode.log_marginal_likelihood - dense).abs() < 1e-7,
+        "{} vs {dense}",
+        mode.log_marginal_likelihood
+    );
+    // And it is a maximum of Ψ along the latent directions: moving f̂ lowers −½ fᵀK⁻¹f + yᵀf
+    // − Σ log Σ exp f.
+    let psi_dense = |f: &Mat<f64>| {
+        let q = (f.transpose() * &k_inv * f)[(0, 0)];
+        let data: f64 = (0..n)
+            .map(|i| {
+                let row: Vec<f64> = (0..n_classes).map(|c| f[(c * n + i, 0)]).collect();
+                row[labels[i]] - row.iter().map(|v| v.exp()).sum::<f64>().ln()
+            })
+            .sum();
+        -0.5 * q + data
+    };
+    let at_mode = psi_dense(&f);
+    for p in 0..n * n_classes {
+        for step in [-1e-3, 1e-3] {
+            let mut moved = f.clone();
+            moved[(p, 0)] += step;
+            assert!(psi_dense(&moved) < at_mode, "component {p}, step {step}");
+        }
+    }
+}
+
+#[test]
+fn expected_softmax_of_two_classes_is_the_logistic_gaussian_integral() {
+    // With two classes softmax(f)[0] = σ(f0 − f1), and f0 − f1 ~ N(μ0 − μ1, a + c − 2b), so
+    // E[softmax[0]] = ∫ σ(t) N(t) dt: a 1-D integral, by the trapezoid rule on ±10 sd.
+    let (mean, cov): ([f64; 2], [f64; 4]) = ([0.7, -0.4], [2.0, 0.5, 0.5, 1.5]);
+    let (mu, var) = (mean[0] - mean[1], cov[0] + cov[3] - 2.0 * cov[1]);
+    let sd = var.sqrt();
+    let steps = 20_000;
+    let h = 20.0 * sd / steps as f64;
+    let integral: f64 = (0..=steps)
+        .map(|s| {
+            let t = mu - 10.0 * sd + s as f64 * h;
+            let density = (-(t - mu).powi(2) / (2.0 * var)).exp() / (sd * (2.0 * PI).sqrt());
+            let weight = if s == 0 || s == steps { 0.5 } else { 1.0 };
+            weight * h * density / (1.0 + (-t).exp())
+        })
+        .sum();
+    let p = expected_softmax(&mean, &cov, 50_000, 7);
+    // 10^5 samples of a quantity in [0, 1]: the standard error is below 0.0016.
+    assert!((p[0] - integral).abs() < 0.005, "{} vs {integral}", p[0]);
+    assert!((p[1] - (1.0 - integral)).abs() < 0.005);
+    // Not the plug-in softmax of the mean, which the spread pulls it away from.
+    let plug_in = 1.0 / (1.0 + (-mu).exp());
+    assert!((plug_in - integral).abs() > 0.03, "{plug_in} vs {integral}");
 }
