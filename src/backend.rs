@@ -3,9 +3,12 @@
 //! `auto` opens the GPU engine when wgpu finds a hardware adapter and otherwise says once, on
 //! stderr, that it runs on the CPU. A software adapter (lavapipe's llvmpipe) counts as none
 //! for `auto`: it runs the same shaders on the same cores, 3-5x slower than the CPU backend
-//! (benches/gpu.rs); `--backend gpu` uses it, which is how CI tests the shaders. A frame too large for the adapter's bindings falls back to the
-//! CPU under `auto` (with a note) and is an error under `gpu`. Either way each frame's
-//! `FrameFeatures::backend` says which one computed it.
+//! (benches/gpu.rs); `--backend gpu` uses it, which is how CI tests the shaders. `auto` falls
+//! back on [`Error::Device`] alone (no adapter at start; a device fault during a frame) and on
+//! a frame too large for the adapter's bindings ([`Error::Limits`] from the GPU stages), each
+//! time with a note; under `gpu` both are errors, and any other error (bad input) is the
+//! frame's on every backend. Either way each frame's `FrameFeatures::backend` says which one
+//! computed it.
 
 use crate::error::{Error, Result};
 use crate::gpu::GpuEngine;
@@ -54,15 +57,12 @@ impl Backend {
             BackendChoice::Gpu => Some(Arc::new(GpuEngine::new()?)),
             BackendChoice::Auto => match GpuEngine::new_hardware() {
                 Ok(engine) => Some(Arc::new(engine)),
-                // The reason alone: falling back is no error of the input's.
-                Err(Error::Input { reason }) => {
+                // The reason alone: falling back is no error at all.
+                Err(Error::Device { reason }) => {
                     note_cpu(&reason);
                     None
                 }
-                Err(e) => {
-                    note_cpu(&e.to_string());
-                    None
-                }
+                Err(e) => return Err(e),
             },
         };
         Ok(Backend { choice, engine })
@@ -105,7 +105,9 @@ impl Backend {
                 return crate::pipeline::extract_features(depth, labels, params, keep_maps);
             };
             match crate::gpu::extract_features(engine, depth, labels, params, keep_maps) {
-                Err(Error::Limits { reason }) if self.choice == BackendChoice::Auto => {
+                Err(Error::Limits { reason } | Error::Device { reason })
+                    if self.choice == BackendChoice::Auto =>
+                {
                     eprintln!("note: frame runs on the CPU: {reason}");
                     crate::pipeline::extract_features(depth, labels, params, keep_maps)
                 }

@@ -48,6 +48,16 @@ pub enum Error {
         reason: String,
     },
 
+    /// The GPU failed, not the input: no adapter, a shader or pipeline it rejected, a lost
+    /// device, a failed buffer map, a result that breaks the host's invariants, a buffer the
+    /// device cannot hold. The operator has to act (a driver, another backend); `auto` falls
+    /// back to the CPU on this error alone.
+    #[error("GPU device error: {}", one_line(.reason))]
+    Device {
+        /// What the device did or lacks, naming the adapter when known.
+        reason: String,
+    },
+
     /// The operating system refused to open, read, write or rename a file.
     #[error("cannot access {}: {}", .path.display(), one_line(&.source.to_string()))]
     Io {
@@ -63,17 +73,19 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
-    /// The process exit status for this error: 2 for a usage problem (bad parameter),
-    /// 1 for everything else.
+    /// The process exit status for this error, by who must act: 2 for a usage problem (bad
+    /// parameter), 3 for a GPU device fault (the machine's operator), 1 for everything else
+    /// (the input's provider, or the file system).
     pub fn exit_code(&self) -> i32 {
         match self {
             Error::Parameter { .. } => 2,
+            Error::Device { .. } => 3,
             _ => 1,
         }
     }
 
     /// The variant's name in lower case ("decoding", "unsupported", "limits", "parameter",
-    /// "input", "io"): the `kind` of `clothsort serve`'s error answers.
+    /// "input", "device", "io"): the `kind` of `clothsort serve`'s error answers.
     pub fn kind(&self) -> &'static str {
         match self {
             Error::Decoding { .. } => "decoding",
@@ -81,6 +93,7 @@ impl Error {
             Error::Limits { .. } => "limits",
             Error::Parameter { .. } => "parameter",
             Error::Input { .. } => "input",
+            Error::Device { .. } => "device",
             Error::Io { .. } => "io",
         }
     }
@@ -118,6 +131,11 @@ impl Error {
     /// Semantically bad input.
     pub fn input(reason: impl Into<String>) -> Self {
         Error::Input { reason: reason.into() }
+    }
+
+    /// A GPU device fault.
+    pub fn device(reason: impl Into<String>) -> Self {
+        Error::Device { reason: reason.into() }
     }
 
     /// An operating-system failure on `path`.

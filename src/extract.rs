@@ -110,12 +110,12 @@ pub fn extract(
         .map_err(|e| Error::parameter(format!("--jobs {}: {e}", opts.jobs)))?;
     let start = Instant::now();
     type Done = (UsedCamera, usize, usize);
-    let results: Vec<std::result::Result<Done, (PathBuf, String)>> = pool.install(|| {
+    let results: Vec<std::result::Result<Done, (PathBuf, Error)>> = pool.install(|| {
         todo.par_iter()
             .map(|f| {
                 let r = extract_frame(f, manifest_dir, &frames_dir, params, opts);
                 bar.inc(1);
-                r.map_err(|e| (f.depth.clone(), e.to_string()))
+                r.map_err(|e| (f.depth.clone(), e))
             })
             .collect()
     });
@@ -124,7 +124,10 @@ pub fn extract(
     for r in results {
         match r {
             Ok((camera, w, h)) => cameras.add(&camera, w, h),
-            Err(e) => failed.push(e),
+            // The device's fault, not the frame's: stop (finished frames are kept, so a
+            // rerun on a working device resumes) rather than list every frame as bad.
+            Err((_, e @ Error::Device { .. })) => return Err(e),
+            Err((depth, e)) => failed.push((depth, e.to_string())),
         }
     }
     write_index(manifest, manifest_dir, &opts.out)?;

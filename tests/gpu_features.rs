@@ -147,7 +147,7 @@ fn gpu_backend_without_an_adapter_is_a_one_line_error() {
     for args in [&["features", "--backend", "gpu", polo][..], &["check-gpu"]] {
         let out = without_an_adapter(args);
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(3), "{args:?}: {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains("no GPU adapter"), "{args:?}: {stderr}");
     }

@@ -51,6 +51,11 @@ impl Server {
     /// Starts the binary on `127.0.0.1:0` with the tiny model, on the CPU unless `extra`
     /// says otherwise, and waits for the address it prints.
     fn start(extra: &[&str]) -> Server {
+        Server::start_with_env(extra, &[])
+    }
+
+    /// [`Server::start`] with `env` set for the server.
+    fn start_with_env(extra: &[&str], env: &[(&str, &str)]) -> Server {
         let mut args =
             vec!["serve", "--model", model().to_str().unwrap(), "--listen", "127.0.0.1:0"];
         if !extra.contains(&"--backend") {
@@ -60,6 +65,7 @@ impl Server {
         let mut child = Command::new(BIN)
             .args(&args)
             .env("RUST_BACKTRACE", "1")
+            .envs(env.iter().copied())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -452,6 +458,37 @@ fn the_gpu_backend_serves_what_classify_gives_on_it() {
         let (a, b) = (score.as_f64().unwrap(), served["scores"][label].as_f64().unwrap());
         assert!((a - b).abs() <= 1e-4 * a.abs().max(1.0), "{label}: {a} vs {b}");
     }
+}
+
+#[test]
+fn a_gpu_failing_mid_request_answers_503_device_and_the_server_stays_up() {
+    let Some(_) = gpu_or_skip() else { return };
+    // The device is lost after the first 3 submissions: in the middle of the first frame.
+    let fault = [("CLOTHSORT_GPU_FAULT_AFTER", "3")];
+    let server = Server::start_with_env(&["--backend", "gpu", "--no-warm-up"], &fault);
+    let frame = std::fs::read(real_frame("cloD01158")).unwrap();
+    for _ in 0..2 {
+        let r = http::post(server.addr, "/v1/classify", &frame);
+        assert_eq!(r.status, 503, "the server's fault, not the client's: {}", r.text());
+        let answer = r.json();
+        assert_eq!(answer["kind"], "device", "{answer}");
+        let message = answer["error"].as_str().unwrap();
+        assert!(message.starts_with("GPU device error: ") && message.contains("lost"), "{message}");
+    }
+    // Still up, and saying so.
+    assert_eq!(http::get(server.addr, "/v1/health").status, 200);
+    // The CLI: the same fault is exit status 3 with one line.
+    let out = Command::new(BIN)
+        .args(["classify", "--model", model().to_str().unwrap(), "--backend", "gpu"])
+        .arg(real_frame("cloD01158"))
+        .envs(fault)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let errors: Vec<&str> = err.lines().filter(|l| !l.starts_with("note: ")).collect();
+    assert_eq!(errors.len(), 1, "{err}");
+    assert!(errors[0].starts_with("clothsort: error: GPU device error: "), "{err}");
 }
 
 /// `/v1/sort-scene` answers what `sort-scene --json` prints for the same pile, and refuses a

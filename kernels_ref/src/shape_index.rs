@@ -24,6 +24,11 @@ pub struct ShapeIndexParams {
     pub majority_radius: usize,
 }
 
+/// The largest majority-filter radius, on every backend: a 129-pixel window side is far
+/// beyond any garment's wrinkle scale, and the GPU filter's 8-bit column counts hold up to
+/// 255 pixels.
+pub const MAX_MAJORITY_RADIUS: usize = 64;
+
 impl Default for ShapeIndexParams {
     fn default() -> Self {
         ShapeIndexParams { planar_tolerance: 1e-2, majority_radius: 3 }
@@ -35,8 +40,10 @@ impl ShapeIndexParams {
         if !(self.planar_tolerance.is_finite() && self.planar_tolerance >= 0.0) {
             return Err("shape_index.planar_tolerance must be a number >= 0".into());
         }
-        if self.majority_radius > 64 {
-            return Err("shape_index.majority_radius must be at most 64".into());
+        if self.majority_radius > MAX_MAJORITY_RADIUS {
+            return Err(format!(
+                "shape_index.majority_radius must be at most {MAX_MAJORITY_RADIUS}"
+            ));
         }
         Ok(())
     }

@@ -83,7 +83,7 @@ impl PatchStatus {
             4 => TooFew,
             5 => Singular,
             6 => Implausible,
-            _ => return Err(Error::input(format!("GPU BSP stage returned status {code}"))),
+            _ => return Err(Error::device(format!("GPU BSP stage returned status {code}"))),
         })
     }
 
@@ -316,7 +316,7 @@ impl GpuEngine {
             .ok_or_else(|| Error::limits(format!("image {width} x {height_px} is too large")))?;
         for (name, buffer) in [("height map", height), ("usable mask", usable)] {
             if buffer.len() < (pixels * 4) as u64 {
-                return Err(Error::input(format!(
+                return Err(Error::device(format!(
                     "BSP {name} holds {} bytes, expected {width} x {height_px} x 4",
                     buffer.len()
                 )));

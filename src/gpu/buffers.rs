@@ -250,10 +250,17 @@ impl<'e> Recording<'e> {
     /// Submits the recording without waiting: the device works while the host goes on.
     pub(crate) fn submit(self) -> Result<Submitted<'e>> {
         let engine = self.engine;
+        if engine.fault_after.as_ref().is_some_and(|f| f.trips()) {
+            return Err(Error::device(format!(
+                "GPU device {} lost (injected by CLOTHSORT_GPU_FAULT_AFTER) at the {} dispatches",
+                engine.adapter_name(),
+                self.label
+            )));
+        }
         let scope = engine.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let index = engine.queue.submit([self.encoder.finish()]);
         if let Some(error) = pollster::block_on(scope.pop()) {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "GPU {} rejected the {} dispatches: {error}",
                 engine.adapter_name(),
                 self.label
@@ -295,21 +302,20 @@ impl Submitted<'_> {
             .device
             .poll(wgpu::PollType::Wait { submission_index: Some(self.index), timeout: None })
             .map_err(|e| {
-                Error::input(format!("GPU device {} failed: {e}", engine.adapter_name()))
+                Error::device(format!("GPU device {} failed: {e}", engine.adapter_name()))
             })?;
         for _ in 0..self.reads.len() {
             let (_, result) =
-                receiver.recv().map_err(|_| Error::input("GPU read-back was never answered"))?;
-            result.map_err(|e| Error::input(format!("cannot map GPU buffer for reading: {e}")))?;
+                receiver.recv().map_err(|_| Error::device("GPU read-back was never answered"))?;
+            result.map_err(|e| Error::device(format!("cannot map GPU buffer for reading: {e}")))?;
         }
         let mut out = Vec::with_capacity(self.reads.len());
         for (staging, len) in &self.reads {
             let bytes = {
-                let view = staging
-                    .raw()
-                    .slice(..len.div_ceil(4).max(1) * 4)
-                    .get_mapped_range()
-                    .map_err(|e| Error::input(format!("cannot read mapped GPU buffer: {e}")))?;
+                let view =
+                    staging.raw().slice(..len.div_ceil(4).max(1) * 4).get_mapped_range().map_err(
+                        |e| Error::device(format!("cannot read mapped GPU buffer: {e}")),
+                    )?;
                 view[..*len as usize].to_vec()
             };
             staging.raw().unmap();

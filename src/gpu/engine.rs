@@ -45,27 +45,51 @@ pub struct GpuEngine {
     pub(crate) pool: Arc<BufferPool>,
     /// Upper bound on the pixels a per-pixel stage sends in one dispatch (a multiple of 4).
     pub(crate) max_chunk_pixels: usize,
+    /// Fault injection for tests of what a failing device does to its callers: with
+    /// `CLOTHSORT_GPU_FAULT_AFTER=N` in the environment, submissions after the first `N`
+    /// fail with [`Error::Device`] as a lost device would. Unset: `None`, never fails.
+    pub(crate) fault_after: Option<FaultAfter>,
+}
+
+/// Counts submissions down to the injected fault (see [`GpuEngine::fault_after`]).
+#[derive(Debug)]
+pub(crate) struct FaultAfter {
+    left: std::sync::atomic::AtomicUsize,
+}
+
+impl FaultAfter {
+    /// From `CLOTHSORT_GPU_FAULT_AFTER`, when it holds a number.
+    fn from_env() -> Option<FaultAfter> {
+        let n = std::env::var("CLOTHSORT_GPU_FAULT_AFTER").ok()?.trim().parse().ok()?;
+        Some(FaultAfter { left: std::sync::atomic::AtomicUsize::new(n) })
+    }
+
+    /// Whether this submission is past the allowed ones.
+    pub(crate) fn trips(&self) -> bool {
+        use std::sync::atomic::Ordering;
+        self.left.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1)).is_err()
+    }
 }
 
 impl GpuEngine {
     /// Opens the first adapter wgpu finds (honouring `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and
     /// the other `WGPU_*` variables) and a device with all of that adapter's limits.
     ///
-    /// Fails with [`Error::Input`] when there is no usable adapter (no Vulkan driver: install
+    /// Fails with [`Error::Device`] when there is no usable adapter (no Vulkan driver: install
     /// `mesa-vulkan-drivers` for lavapipe, or use the CPU path).
     pub fn new() -> Result<GpuEngine> {
         pollster::block_on(async { Self::open(Self::adapter().await?).await })
     }
 
     /// [`GpuEngine::new`] on a hardware adapter only: a software renderer (lavapipe) is an
-    /// [`Error::Input`] that names it, found before a device is opened on it (which costs
+    /// [`Error::Device`] that names it, found before a device is opened on it (which costs
     /// tens of ms on lavapipe), so `--backend auto` settles on the CPU sooner.
     pub fn new_hardware() -> Result<GpuEngine> {
         pollster::block_on(async {
             let adapter = Self::adapter().await?;
             let info = adapter.get_info();
             if info.device_type == wgpu::DeviceType::Cpu {
-                return Err(Error::input(format!(
+                return Err(Error::device(format!(
                     "the GPU adapter {} is a software renderer, slower than the CPU backend; \
                      --backend gpu uses it anyway",
                     info.name
@@ -86,7 +110,7 @@ impl GpuEngine {
             })
             .await
             .map_err(|e| {
-                Error::input(format!(
+                Error::device(format!(
                     "no GPU adapter found ({e}); install a Vulkan driver or use the CPU path"
                 ))
             })
@@ -105,7 +129,7 @@ impl GpuEngine {
                 ..Default::default()
             })
             .await
-            .map_err(|e| Error::input(format!("cannot open GPU device {}: {e}", info.name)))?;
+            .map_err(|e| Error::device(format!("cannot open GPU device {}: {e}", info.name)))?;
         let max_chunk_pixels = chunk_pixels_for(&limits);
         Ok(GpuEngine {
             device,
@@ -116,6 +140,7 @@ impl GpuEngine {
             pipelines: Mutex::new(HashMap::new()),
             pool: Arc::new(BufferPool::default()),
             max_chunk_pixels,
+            fault_after: FaultAfter::from_env(),
         })
     }
 
@@ -174,7 +199,7 @@ impl GpuEngine {
             cache: None,
         });
         if let Some(error) = pollster::block_on(scope.pop()) {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "GPU pipeline {}::{entry} rejected by {}: {error}",
                 shader.name, self.adapter_name
             )));

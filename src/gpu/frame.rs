@@ -129,7 +129,7 @@ pub fn extract_features(
 
     // The nearest contour pixel of every ridge pixel, on the thinned masks the device kept.
     let (ridge_map, contour_map) = (ridges.mask, contours.mask);
-    let kept = |m: Option<DeviceBuffer>| m.ok_or_else(|| Error::input("thinning kept no mask"));
+    let kept = |m: Option<DeviceBuffer>| m.ok_or_else(|| Error::device("thinning kept no mask"));
     let (ridges_on_device, contours_on_device) = (kept(ridges.device)?, kept(contours.device)?);
     let mut rec = engine.record("distance transform");
     let nearest = engine.record_nearest_feature_for(

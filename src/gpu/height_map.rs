@@ -72,7 +72,7 @@ impl GpuEngine {
                 Error::limits(format!("image of {width} x {height} pixels is too large"))
             })?;
         if depth.len() != (pixels * 4) as u64 {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "depth buffer has {} bytes, expected {width} x {height} f32 = {} bytes",
                 depth.len(),
                 pixels * 4

@@ -11,7 +11,7 @@ pub(crate) fn check_buffer(name: &str, buffer: &DeviceBuffer, pixels: usize) -> 
         return Err(Error::limits(format!("image of {pixels} pixels is too large")));
     }
     if buffer.len() != pixels as u64 * 4 {
-        return Err(Error::input(format!(
+        return Err(Error::device(format!(
             "{name} buffer has {} bytes, expected {pixels} pixels x 4 bytes",
             buffer.len()
         )));

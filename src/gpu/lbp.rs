@@ -85,7 +85,7 @@ impl GpuEngine {
             )?;
         for (what, buffer) in [("height map", height), ("garment mask", garment)] {
             if buffer.len() != (pixels * 4) as u64 {
-                return Err(Error::input(format!(
+                return Err(Error::device(format!(
                     "LBP: {what} buffer has {} bytes, expected {width} x {height_px} x 4",
                     buffer.len()
                 )));

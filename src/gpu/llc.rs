@@ -111,7 +111,7 @@ pub(crate) fn check_device_descriptors(
     let fits = chunk.n.checked_mul(dim * 4).is_some_and(|b| b as u64 <= chunk.descriptors.len());
     let status_fits = chunk.status.is_none_or(|s| chunk.n as u64 * 4 <= s.len());
     if !fits || !status_fits || chunk.n >= u32::MAX as usize / dim.max(1) {
-        return Err(Error::input(format!(
+        return Err(Error::device(format!(
             "{stage}: {} descriptors of {dim} values do not fit a buffer of {} bytes (or their \
              status buffer)",
             chunk.n,

@@ -14,9 +14,11 @@ use bytemuck::{Pod, Zeroable};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::shape_index::SI_CLASSES;
 
-/// The largest radius the GPU filter takes: its column counts are 8-bit, so a window column
-/// may hold at most 255 pixels. `ShapeIndexParams::validate` allows up to 64.
-pub const MAX_MAJORITY_RADIUS: usize = 127;
+/// The largest radius, the one `ShapeIndexParams::validate` allows on every backend.
+pub use kernels_ref::shape_index::MAX_MAJORITY_RADIUS;
+
+// The filter's column counts are 8-bit: a window column holds at most 255 pixels.
+const _: () = assert!(2 * MAX_MAJORITY_RADIUS + 1 <= 255);
 
 /// The shader's uniform block (`Params` in shaders/majority_filter.wgsl).
 #[repr(C)]
@@ -211,7 +213,7 @@ pub(crate) fn si_histogram_from_counts(counts: &[u32]) -> [f32; SI_CLASSES] {
 fn check_radius(radius: usize) -> Result<()> {
     if radius > MAX_MAJORITY_RADIUS {
         return Err(Error::parameter(format!(
-            "majority filter radius must be at most {MAX_MAJORITY_RADIUS} on the GPU, got {radius}"
+            "shape_index.majority_radius must be at most {MAX_MAJORITY_RADIUS}, got {radius}"
         )));
     }
     Ok(())

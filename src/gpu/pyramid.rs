@@ -125,14 +125,14 @@ impl GpuEngine {
             Error::limits(format!("image of {width} x {height} pixels is too large"))
         })?;
         if src.len() != (pixels * 4) as u64 {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "{entry}: source buffer has {} bytes, expected {width} x {height} x 4",
                 src.len()
             )));
         }
         let (ow, oh) = reduced_size(width, height);
         if dst.len() < (ow * oh * 4) as u64 {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "{entry}: destination buffer has {} bytes, expected {ow} x {oh} x 4",
                 dst.len()
             )));

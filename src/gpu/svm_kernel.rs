@@ -178,7 +178,7 @@ impl GpuEngine {
         let pairs = m.checked_mul(svs.n).filter(|&p| p < u32::MAX as usize);
         let fits = m.checked_mul(svs.features * 8).is_some_and(|b| b as u64 <= queries.len());
         let Some(pairs) = pairs.filter(|_| fits) else {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "GPU SVM: {m} queries of {} features do not fit a buffer of {} bytes, or give \
                  too many kernel values",
                 svs.features,

@@ -232,7 +232,7 @@ impl GpuEngine {
     ) -> Result<Thinned> {
         let pixels = check_size(self, width, height)?;
         if mask.len() != pixels as u64 * 4 {
-            return Err(Error::input(format!(
+            return Err(Error::device(format!(
                 "mask buffer has {} bytes, expected {width} x {height} u32 = {} bytes",
                 mask.len(),
                 pixels * 4

@@ -30,8 +30,9 @@ impl ApiError {
 
     /// A pipeline error on an upload read from `dir`: the message the CLI prints for the
     /// same file (the temporary folder left out of every path), with the status its kind
-    /// calls for: 400 for bad content or parameters, 413 for a frame over the limits, 500
-    /// for an operating-system failure on the server's own files.
+    /// calls for: 400 for bad content or parameters, 413 for a frame over the limits, 503
+    /// for a GPU device fault (the server's, not the client's: retry later or elsewhere),
+    /// 500 for an operating-system failure on the server's own files.
     pub fn from_pipeline(e: &Error, dir: &Path) -> Self {
         let status = match e {
             Error::Decoding { .. }
@@ -39,6 +40,7 @@ impl ApiError {
             | Error::Input { .. }
             | Error::Parameter { .. } => StatusCode::BAD_REQUEST,
             Error::Limits { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            Error::Device { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Error::Io { .. } => StatusCode::INTERNAL_SERVER_ERROR,
         };
         let prefix = format!("{}{}", dir.display(), std::path::MAIN_SEPARATOR);
@@ -142,6 +144,14 @@ mod tests {
             (a.status, a.message.as_str()),
             (StatusCode::PAYLOAD_TOO_LARGE, "limit exceeded: depth is 9x9 pixels")
         );
+    }
+
+    #[test]
+    fn a_device_fault_is_the_servers_503() {
+        let e = Error::device("GPU device x lost");
+        let a = ApiError::from_pipeline(&e, Path::new("/tmp/up"));
+        assert_eq!((a.status, a.kind), (StatusCode::SERVICE_UNAVAILABLE, "device"));
+        assert_eq!(a.message, "GPU device error: GPU device x lost");
     }
 
     #[test]
