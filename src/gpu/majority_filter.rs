@@ -18,7 +18,7 @@ use kernels_ref::shape_index::SI_CLASSES;
 pub use kernels_ref::shape_index::MAX_MAJORITY_RADIUS;
 
 // The filter's column counts are 8-bit: a window column holds at most 255 pixels.
-const _: () = assert!(2 * MAX_MAJORITY_RADIUS + 1 <= 255);
+const _: () = assert!(2 * MAX_MAJORITY_RADIUS < 255);
 
 /// The shader's uniform block (`Params` in shaders/majority_filter.wgsl).
 #[repr(C)]
