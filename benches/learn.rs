@@ -7,7 +7,6 @@ use clothsort::backend::{Backend, BackendChoice};
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::classifier::svm::{fit, SvmParams};
 use clothsort::classifier::Samples;
-use clothsort::cli::classify_one;
 use clothsort::dataset::{load_frames, FrameRecord};
 use clothsort::encoding::{bof_encode, fit_codebook, llc_encode, BofNorm, KMeansParams, LlcParams};
 use clothsort::fusion::{BlockSet, CodebookSettings};
@@ -64,8 +63,9 @@ fn classify_frame(c: &mut Criterion) {
         let recogniser = Recogniser::new(model.clone(), backend).unwrap();
         g.bench_function(format!("one_frame_640x480/{name}"), |b| {
             b.iter(|| {
+                let mask = f.mask.as_deref();
                 black_box(
-                    classify_one(&recogniser, &params, &f.depth, f.mask.as_deref(), &read).unwrap(),
+                    recogniser.classify_file(&params, &f.depth, mask, &read, &f.depth).unwrap(),
                 )
             })
         });

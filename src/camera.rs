@@ -144,6 +144,98 @@ pub fn resolve(
     UsedCamera { intrinsics, source }
 }
 
+/// Which sensor's default intrinsics a pile frame takes when nothing states its camera.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraSensor {
+    /// The generator's camera (58 degree horizontal field of view), scaled to the frame.
+    Stereo,
+    /// The ASUS Xtion's factory VGA intrinsics (fx = fy = 570.3), scaled to the frame.
+    Xtion,
+}
+
+/// The camera of a pile frame for the sorting perception (its features and its grasps'
+/// camera coordinates): a stated lens, or any of `fx, fy, cx, cy` (the rest from the
+/// model's `[camera]` or the sensor's defaults), over the model's `[camera]`, over the
+/// sensor's defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneCamera {
+    pub sensor: CameraSensor,
+    pub lens: Option<Lens>,
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+}
+
+impl SceneCamera {
+    /// The sensor's defaults, nothing stated.
+    pub fn of_sensor(sensor: CameraSensor) -> SceneCamera {
+        SceneCamera { sensor, lens: None, fx: None, fy: None, cx: None, cy: None }
+    }
+
+    /// The camera of a `w x h` frame, with `base` the model's `[camera]`: see the type.
+    /// Errors ([`Error::Parameter`]) when `fx..cy` come with a lens, or give invalid
+    /// intrinsics.
+    ///
+    /// ```
+    /// use clothsort::camera::{CameraSensor, CameraSource, SceneCamera};
+    /// let mut c = SceneCamera::of_sensor(CameraSensor::Xtion);
+    /// let used = c.resolve(320, 240, None)?;
+    /// assert_eq!((used.source, used.intrinsics.fx), (CameraSource::Default, 570.3 / 2.0));
+    /// c.fx = Some(300.0);
+    /// let used = c.resolve(320, 240, None)?;
+    /// assert_eq!((used.source, used.intrinsics.fx, used.intrinsics.cx), (CameraSource::Flag, 300.0, 159.5));
+    /// # Ok::<(), clothsort::error::Error>(())
+    /// ```
+    pub fn resolve(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<UsedCamera> {
+        let stated = [self.fx, self.fy, self.cx, self.cy].iter().any(Option::is_some);
+        if let Some(lens) = self.lens {
+            if stated {
+                return Err(Error::parameter(
+                    "fx, fy, cx, cy cannot go with a lens stated as intrinsics or a field of view",
+                ));
+            }
+            return Ok(UsedCamera {
+                intrinsics: lens.intrinsics(w, h),
+                source: CameraSource::Flag,
+            });
+        }
+        let source = match (stated, base) {
+            (true, _) => CameraSource::Flag,
+            (false, Some(_)) => CameraSource::Params,
+            (false, None) => CameraSource::Default,
+        };
+        Ok(UsedCamera { intrinsics: self.intrinsics(w, h, base)?, source })
+    }
+
+    /// The intrinsics for a `w x h` frame from `fx..cy`: those given, the rest from `base`
+    /// (the model's camera) or the sensor's defaults.
+    fn intrinsics(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<Intrinsics> {
+        let default = base.unwrap_or_else(|| match self.sensor {
+            CameraSensor::Stereo => Intrinsics::default_for(w, h),
+            CameraSensor::Xtion => {
+                let f = 570.3 * w as f64 / 640.0;
+                Intrinsics { fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 }
+            }
+        });
+        let cam = Intrinsics {
+            fx: self.fx.unwrap_or(default.fx),
+            fy: self.fy.unwrap_or(default.fy),
+            cx: self.cx.unwrap_or(default.cx),
+            cy: self.cy.unwrap_or(default.cy),
+        };
+        if !intrinsics_valid(&cam) {
+            return Err(Error::parameter(format!(
+                "camera intrinsics fx {} fy {} cx {} cy {}: focal lengths must be finite and \
+                 > 0, the principal point finite",
+                cam.fx, cam.fy, cam.cx, cam.cy
+            )));
+        }
+        Ok(cam)
+    }
+}
+
 /// The horizontal field of view (degrees) of `c` on a frame `w` pixels wide.
 pub fn horizontal_fov_deg(c: &Intrinsics, w: usize) -> f64 {
     2.0 * (w as f64 / (2.0 * c.fx)).atan().to_degrees()
@@ -215,6 +307,36 @@ impl CameraTally {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scene_cameras_resolve_like_the_other_commands() {
+        let model = Intrinsics { fx: 400.0, fy: 400.0, cx: 300.0, cy: 200.0 };
+        let of = SceneCamera::of_sensor;
+        // Nothing stated: the sensor's defaults, reported as assumed.
+        let d = of(CameraSensor::Xtion).resolve(320, 240, None).unwrap();
+        assert_eq!(d.source, CameraSource::Default);
+        assert_eq!((d.intrinsics.fx, d.intrinsics.cx), (570.3 / 2.0, 159.5));
+        let d = of(CameraSensor::Stereo).resolve(320, 240, None).unwrap();
+        assert_eq!(d.intrinsics, Intrinsics::default_for(320, 240));
+        // The model's [camera], then any of fx .. cy over it, then a stated lens.
+        let params = of(CameraSensor::Stereo).resolve(320, 240, Some(model)).unwrap();
+        assert_eq!(params.source, CameraSource::Params);
+        let fx = SceneCamera { fx: Some(500.0), ..of(CameraSensor::Stereo) };
+        let c = fx.resolve(320, 240, Some(model)).unwrap();
+        assert_eq!(
+            (c.source, c.intrinsics.fx, c.intrinsics.cx),
+            (CameraSource::Flag, 500.0, 300.0)
+        );
+        let fov = Some(Lens::FovDeg(90.0));
+        let c = SceneCamera { lens: fov, ..of(CameraSensor::Xtion) };
+        let c = c.resolve(320, 240, Some(model)).unwrap();
+        assert_eq!(c.source, CameraSource::Flag);
+        assert!((c.intrinsics.fx - 160.0).abs() < 1e-9, "{}", c.intrinsics.fx);
+        // Both kinds at once (serve's query can ask for it) are refused, as are bad values.
+        assert!(SceneCamera { lens: fov, ..fx }.resolve(320, 240, None).is_err());
+        let bad = SceneCamera { fy: Some(-1.0), ..of(CameraSensor::Stereo) };
+        assert!(matches!(bad.resolve(320, 240, None), Err(Error::Parameter { .. })));
+    }
 
     #[test]
     fn fov_gives_each_frame_size_its_focal_length() {

@@ -18,6 +18,7 @@ pub mod fusion;
 pub mod gpu;
 pub mod gpu_check;
 pub mod io;
+pub mod layers;
 pub mod model;
 pub mod params;
 pub mod pipeline;

@@ -7,6 +7,7 @@
 //! (a few microseconds per frame).
 
 use crate::backend::Backend;
+use crate::camera::UsedCamera;
 use crate::classifier::choice::TrainedClassifier;
 use crate::classifier::svm::{BlockRbfSvm, Kernel};
 use crate::classifier::{argmax, Classifier};
@@ -15,8 +16,41 @@ use crate::encoding::{BofNorm, CheckedLlcParams};
 use crate::error::Result;
 use crate::fusion::BspEncoding;
 use crate::gpu::{GpuCodebook, GpuEngine, GpuSupportVectors, GPU_MAX_NEIGHBOURS};
+use crate::io::DepthReadOptions;
 use crate::model::Model;
+use crate::params::CheckedParams;
+use crate::pipeline::features_of_files;
+use serde::Serialize;
+use serde_json::{Map, Value};
 use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// One classified frame: what `classify` prints as its JSON line and `serve` answers (the
+/// fields in that order), and what the camera checks need.
+#[derive(Clone, Debug, Serialize)]
+pub struct Classification {
+    /// The frame as the caller named it.
+    pub depth: PathBuf,
+    pub category: String,
+    /// Per label, in the model's label order.
+    pub scores: Map<String, Value>,
+    /// Where the stages ran: "gpu" or "cpu".
+    pub backend: &'static str,
+    /// The GPU adapter, when the frame ran on one.
+    pub adapter: Option<String>,
+    /// Every stage, then `features`, `encode_and_classify`, `total` (ms).
+    pub timings_ms: Map<String, Value>,
+    #[serde(skip)]
+    pub camera: UsedCamera,
+    #[serde(skip)]
+    pub width: usize,
+    #[serde(skip)]
+    pub height: usize,
+    /// The frame's pixel footprint (mm), for the check against the model's.
+    #[serde(skip)]
+    pub pixel_mm: f64,
+}
 
 /// A [`Model`] with what its backend keeps for it.
 pub struct Recogniser {
@@ -58,6 +92,45 @@ impl DeviceSvm {
 }
 
 impl Recogniser {
+    /// Runs every stage and the model on one depth file (and its mask) on this backend: the
+    /// one function behind `classify` and `serve`'s `/v1/classify`. The result names the
+    /// frame `shown_as`, so that a server can name an upload as its client did.
+    pub fn classify_file(
+        &self,
+        params: &CheckedParams,
+        depth: &Path,
+        mask: Option<&Path>,
+        read: &DepthReadOptions,
+        shown_as: &Path,
+    ) -> Result<Classification> {
+        let start = Instant::now();
+        let f = features_of_files(&self.backend, depth, mask, read, params, false)?;
+        let features_ms = start.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let (category, scores) = self.classify(&FrameRecord::from_features(&f, "", ""))?;
+        let classify_ms = t.elapsed().as_secs_f64() * 1e3;
+        let scores: Map<String, Value> =
+            self.model.labels.iter().cloned().zip(scores.into_iter().map(Value::from)).collect();
+        let mut timings: Map<String, Value> =
+            f.timings_ms.iter().map(|(k, v)| (k.to_string(), Value::from(*v))).collect();
+        timings.insert("features".into(), features_ms.into());
+        timings.insert("encode_and_classify".into(), classify_ms.into());
+        timings.insert("total".into(), (start.elapsed().as_secs_f64() * 1e3).into());
+        let on_gpu = f.backend == "gpu";
+        Ok(Classification {
+            depth: shown_as.to_path_buf(),
+            category,
+            scores,
+            backend: f.backend,
+            adapter: if on_gpu { self.backend.adapter().map(str::to_string) } else { None },
+            timings_ms: timings,
+            camera: f.camera,
+            width: f.width,
+            height: f.height,
+            pixel_mm: f.pixel_mm,
+        })
+    }
+
     /// Prepares `model` for `backend` (uploads its codebook and support vectors to a GPU).
     pub fn new(model: Model, backend: Backend) -> Result<Recogniser> {
         let llc = model.encoder.llc.clone().check()?;

@@ -2,7 +2,7 @@
 
 use super::{check_masks, ComputeArgs, FrameArgs, LensArgs};
 use crate::backend::Backend;
-use crate::camera::{CameraSource, CameraTally, UsedCamera};
+use crate::camera::{CameraSource, CameraTally};
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::classifier::svm::Multiclass;
 use crate::dataset::{load_frames, read_feature_table, FrameRecord};
@@ -10,16 +10,12 @@ use crate::encoding::{AtomWeighting, LlcParams, AUTHORS_CODE_SIGMA, PAPER_SIGMA}
 use crate::error::{Error, Result};
 use crate::eval::{evaluate_frames, evaluate_table, EvalReport, EvalSettings};
 use crate::fusion::{BlockSet, BspEncoding, CodebookSettings};
-use crate::io::{DepthReadOptions, Manifest};
+use crate::io::Manifest;
 use crate::model::{Model, PixelFootprint};
-use crate::params::CheckedParams;
-use crate::pipeline::features_of_files;
-use crate::recogniser::Recogniser;
+use crate::recogniser::{Classification, Recogniser};
 use crate::tune::TuneSettings;
 use clap::Args;
-use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// What the learning commands share: blocks, classifier, codebook, where features live.
 /// The classifier and its options, shared by `eval`, `train` and `robustness`.
@@ -343,8 +339,8 @@ pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
     let mut cameras = CameraTally::default();
     let result = a.depth.iter().enumerate().try_for_each(|(i, depth)| {
         let mask = a.mask.get(i).map(PathBuf::as_path);
-        let c = classify_frame(&recogniser, &params, depth, mask, &read, depth)?;
-        println!("{}", serde_json::to_string(&c.json).expect("JSON serialises"));
+        let c = recogniser.classify_file(&params, depth, mask, &read, depth)?;
+        println!("{}", serde_json::to_string(&c).expect("JSON serialises"));
         cameras.add(&c.camera, c.width, c.height);
         if let Some(note) = footprint.and_then(|f| footprint_note(&f, depth, &c)) {
             eprintln!("{note}");
@@ -357,7 +353,7 @@ pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
 
 /// The `note:` for a frame whose pixel footprint is more than 2x off the model's training
 /// footprint, naming the likely cause.
-fn footprint_note(model: &PixelFootprint, depth: &Path, c: &Classified) -> Option<String> {
+fn footprint_note(model: &PixelFootprint, depth: &Path, c: &Classification) -> Option<String> {
     let ratio = model.mismatch(c.pixel_mm)?;
     let cause = match c.camera.source {
         CameraSource::Default => {
@@ -382,74 +378,4 @@ fn footprint_note(model: &PixelFootprint, depth: &Path, c: &Classified) -> Optio
         model.p10_mm,
         model.p90_mm
     ))
-}
-
-/// Runs the pipeline and the model on one frame, on the recogniser's backend: its JSON line.
-pub fn classify_one(
-    recogniser: &Recogniser,
-    params: &CheckedParams,
-    depth: &Path,
-    mask: Option<&Path>,
-    read: &DepthReadOptions,
-) -> Result<Value> {
-    classify_named(recogniser, params, depth, mask, read, depth)
-}
-
-/// [`classify_one`] with the frame named `shown_as` in the JSON's `depth` field: the one
-/// function behind `classify` and `serve`'s `/v1/classify` (which reads an upload from a
-/// temporary file and names it as the client did).
-pub fn classify_named(
-    recogniser: &Recogniser,
-    params: &CheckedParams,
-    depth: &Path,
-    mask: Option<&Path>,
-    read: &DepthReadOptions,
-    shown_as: &Path,
-) -> Result<Value> {
-    classify_frame(recogniser, params, depth, mask, read, shown_as).map(|c| c.json)
-}
-
-/// One classified frame: its JSON line and what its camera checks need.
-struct Classified {
-    json: Value,
-    camera: UsedCamera,
-    width: usize,
-    height: usize,
-    pixel_mm: f64,
-}
-
-fn classify_frame(
-    recogniser: &Recogniser,
-    params: &CheckedParams,
-    depth: &Path,
-    mask: Option<&Path>,
-    read: &DepthReadOptions,
-    shown_as: &Path,
-) -> Result<Classified> {
-    let start = Instant::now();
-    let (backend, model) = (recogniser.backend(), recogniser.model());
-    let f = features_of_files(backend, depth, mask, read, params, false)?;
-    let features_ms = start.elapsed().as_secs_f64() * 1e3;
-    let t = Instant::now();
-    let (category, scores) = recogniser.classify(&FrameRecord::from_features(&f, "", ""))?;
-    let classify_ms = t.elapsed().as_secs_f64() * 1e3;
-    let scores: Map<String, Value> =
-        model.labels.iter().cloned().zip(scores.into_iter().map(Value::from)).collect();
-    let mut timings: Map<String, Value> =
-        f.timings_ms.iter().map(|(k, v)| (k.to_string(), Value::from(*v))).collect();
-    timings.insert("features".into(), features_ms.into());
-    timings.insert("encode_and_classify".into(), classify_ms.into());
-    timings.insert("total".into(), (start.elapsed().as_secs_f64() * 1e3).into());
-    let json = json!({
-        "depth": shown_as, "category": category, "scores": scores,
-        "backend": f.backend, "adapter": if f.backend == "gpu" { backend.adapter() } else { None },
-        "timings_ms": timings,
-    });
-    Ok(Classified {
-        json,
-        camera: f.camera,
-        width: f.width,
-        height: f.height,
-        pixel_mm: f.pixel_mm,
-    })
 }

@@ -25,13 +25,10 @@ mod synth;
 pub use camera::LensArgs;
 pub use check_gpu::CheckGpuArgs;
 pub use experiments::ExperimentsArgs;
-pub use learn::{classify_named, classify_one, ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
+pub use learn::{ClassifyArgs, EvalArgs, LearnArgs, TrainArgs};
 pub use robustness::RobustnessArgs;
 pub use serve::ServeArgs;
-pub use sort::{
-    scene_json, sort_scene_file, CameraArgs, CameraSensor, SortParamArgs, SortSceneArgs,
-    SortSimArgs,
-};
+pub use sort::{CameraArgs, SortParamArgs, SortSceneArgs, SortSimArgs};
 pub use synth::SynthArgs;
 
 #[derive(Parser, Debug)]
@@ -315,13 +312,13 @@ fn demo(a: &DemoArgs) -> Result<()> {
         let path = write_ctu_frame(scratch.path(), name)?;
         let f = features_of_files(&backend, &path, None, &read, &params, true)?;
         write_maps(&f, &a.out.join(name))?;
-        let v = learn::classify_one(&recogniser, &params, &path, None, &read)?;
+        let c = recogniser.classify_file(&params, &path, None, &read, &path)?;
         println!(
             "{name:<10} {what:<17} {:>8} {:>7} {:>6.0}  {:<8} {}",
             f.heights.garment.count(),
             f.ridge_pixels,
-            v["timings_ms"]["total"].as_f64().unwrap_or(0.0),
-            v["category"].as_str().unwrap_or("?"),
+            c.timings_ms["total"].as_f64().unwrap_or(0.0),
+            c.category,
             dominant_classes(&f.blocks.si)
         );
     }

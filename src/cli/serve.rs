@@ -68,6 +68,6 @@ pub fn serve_command(a: &ServeArgs) -> Result<()> {
         sort: a.sort.params()?,
         warm_up: !a.no_warm_up,
         check_gpu: a.check_gpu,
-        lens: a.lens.clone(),
+        lens: a.lens.lens()?,
     })
 }

@@ -2,26 +2,13 @@
 
 use super::{FrameArgs, LensArgs};
 use crate::backend::{Backend, BackendChoice};
-use crate::camera::{intrinsics_valid, CameraSource, CameraTally, UsedCamera};
+use crate::camera::{CameraSensor, CameraTally, SceneCamera};
 use crate::error::{Error, Result};
-use crate::io::{read_depth, read_mask, DepthReadOptions};
 use crate::model::Model;
 use crate::recogniser::Recogniser;
-use crate::sorting::{sort_scene, SceneInput, SceneResult, SortParams};
-use clap::{Args, ValueEnum};
-use kernels_ref::grid::Grid;
-use kernels_ref::plane::Intrinsics;
+use crate::sorting::{scene_json, sort_scene_file, SceneResult, SortParams};
+use clap::Args;
 use std::path::{Path, PathBuf};
-
-/// Which sensor's default intrinsics apply when `--fx ...` are not given.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CameraSensor {
-    /// The generator's camera (58 degree horizontal field of view), scaled to the frame.
-    Stereo,
-    /// The ASUS Xtion's factory VGA intrinsics (fx = fy = 570.3), scaled to the frame.
-    Xtion,
-}
 
 /// Pinhole intrinsics of the depth camera, for the features and the grasps' camera
 /// coordinates: --camera or --fov-deg, or any of --fx --fy --cx --cy (the rest from the
@@ -44,52 +31,16 @@ pub struct CameraArgs {
 }
 
 impl CameraArgs {
-    /// The camera of a `w x h` frame, with `base` the model's [camera]: see the type.
-    pub fn resolve(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<UsedCamera> {
-        let stated = [self.fx, self.fy, self.cx, self.cy].iter().any(Option::is_some);
-        if let Some(lens) = self.lens.lens()? {
-            if stated {
-                return Err(Error::parameter(
-                    "--fx --fy --cx --cy cannot go with --camera or --fov-deg",
-                ));
-            }
-            return Ok(UsedCamera {
-                intrinsics: lens.intrinsics(w, h),
-                source: CameraSource::Flag,
-            });
-        }
-        let source = match (stated, base) {
-            (true, _) => CameraSource::Flag,
-            (false, Some(_)) => CameraSource::Params,
-            (false, None) => CameraSource::Default,
-        };
-        Ok(UsedCamera { intrinsics: self.intrinsics(w, h, base)?, source })
-    }
-
-    /// The intrinsics for a `w x h` frame from --fx ... --cy: the flags given, the rest from
-    /// `base` (the model's camera) or the sensor's defaults.
-    pub fn intrinsics(&self, w: usize, h: usize, base: Option<Intrinsics>) -> Result<Intrinsics> {
-        let default = base.unwrap_or_else(|| match self.sensor {
-            CameraSensor::Stereo => Intrinsics::default_for(w, h),
-            CameraSensor::Xtion => {
-                let f = 570.3 * w as f64 / 640.0;
-                Intrinsics { fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 }
-            }
-        });
-        let cam = Intrinsics {
-            fx: self.fx.unwrap_or(default.fx),
-            fy: self.fy.unwrap_or(default.fy),
-            cx: self.cx.unwrap_or(default.cx),
-            cy: self.cy.unwrap_or(default.cy),
-        };
-        if !intrinsics_valid(&cam) {
-            return Err(Error::parameter(format!(
-                "camera intrinsics fx {} fy {} cx {} cy {}: focal lengths must be finite and \
-                 > 0, the principal point finite",
-                cam.fx, cam.fy, cam.cx, cam.cy
-            )));
-        }
-        Ok(cam)
+    /// The library's camera from the flags (a bad --camera / --fov-deg named by its flag).
+    pub fn scene_camera(&self) -> Result<SceneCamera> {
+        Ok(SceneCamera {
+            sensor: self.sensor,
+            lens: self.lens.lens()?,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+        })
     }
 }
 
@@ -168,18 +119,13 @@ pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
     let sort = a.sort.params()?;
     let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.frame.backend)?)?;
     let read = a.frame.read.read_options();
-    let (depth, result) = sort_scene_file(
-        &recogniser,
-        &sort,
-        &a.camera,
-        &a.depth,
-        a.mask_table.as_deref(),
-        &read,
-        &a.depth,
-    )?;
+    let camera = a.camera.scene_camera()?;
+    let mask = a.mask_table.as_deref();
+    let (depth, result) =
+        sort_scene_file(&recogniser, &sort, &camera, &a.depth, mask, &read, &a.depth)?;
     let (w, h) = (depth.width(), depth.height());
     let mut cameras = CameraTally::default();
-    cameras.add(&a.camera.resolve(w, h, recogniser.model().feature_params.camera)?, w, h);
+    cameras.add(&camera.resolve(w, h, recogniser.model().feature_params.camera)?, w, h);
     cameras.print_note();
     if let Some(path) = &a.viz {
         crate::sorting::viz::write_scene_png(path, &depth, &result)?;
@@ -190,45 +136,6 @@ pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
         print_summary(&a.depth, &result);
     }
     Ok(())
-}
-
-/// `sort-scene` on one depth file (and an optional table mask): what the command and
-/// `serve`'s `/v1/sort-scene` both run. Errors name the file as `shown_as`. Returns the depth
-/// (mm) read, for a picture, and the result.
-pub fn sort_scene_file(
-    recogniser: &Recogniser,
-    sort: &SortParams,
-    camera: &CameraArgs,
-    depth_path: &Path,
-    mask_table: Option<&Path>,
-    read: &DepthReadOptions,
-    shown_as: &Path,
-) -> Result<(Grid<f32>, SceneResult)> {
-    let depth = read_depth(depth_path, read)?;
-    let (w, h) = (depth.width(), depth.height());
-    let area = match mask_table {
-        Some(m) => Some(read_mask(m, w, h, read.max_pixels)?.map(|&v| v != 0)),
-        None => None,
-    };
-    let mut feature_params = recogniser.model().feature_params.clone();
-    feature_params.camera = Some(camera.resolve(w, h, feature_params.camera)?.intrinsics);
-    let params = feature_params.check()?.with_finddd(recogniser.model().uses_finddd());
-    let input = SceneInput { depth: &depth, table_area: area.as_ref() };
-    let result = sort_scene(recogniser, &params, sort, &input).map_err(|e| e.in_file(shown_as))?;
-    Ok((depth, result))
-}
-
-/// The JSON of one result: the scene, with the timings as an object.
-pub fn scene_json(depth: &Path, r: &SceneResult) -> serde_json::Value {
-    let mut v = serde_json::to_value(r).expect("a scene result serialises");
-    let timings: serde_json::Map<String, serde_json::Value> =
-        r.timings_ms.iter().map(|(k, t)| (k.clone(), (*t).into())).collect();
-    let scores: serde_json::Map<String, serde_json::Value> =
-        r.scores.iter().map(|(k, s)| (k.clone(), (*s).into())).collect();
-    v["timings_ms"] = timings.into();
-    v["scores"] = scores.into();
-    v["depth"] = depth.display().to_string().into();
-    v
 }
 
 fn print_summary(depth: &Path, r: &SceneResult) {
@@ -345,41 +252,4 @@ pub fn sort_sim_command(a: &SortSimArgs) -> Result<()> {
         crate::io::write_atomic(&dir.join("sort-sim.md"), |w| w.write_all(md.as_bytes()))?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn args(sensor: CameraSensor) -> CameraArgs {
-        CameraArgs { sensor, lens: LensArgs::default(), fx: None, fy: None, cx: None, cy: None }
-    }
-
-    #[test]
-    fn sort_scene_resolves_cameras_like_the_other_commands() {
-        let model = Intrinsics { fx: 400.0, fy: 400.0, cx: 300.0, cy: 200.0 };
-        // Nothing stated: the sensor's defaults, reported as assumed.
-        let d = args(CameraSensor::Xtion).resolve(320, 240, None).unwrap();
-        assert_eq!(d.source, CameraSource::Default);
-        assert_eq!((d.intrinsics.fx, d.intrinsics.cx), (570.3 / 2.0, 159.5));
-        let d = args(CameraSensor::Stereo).resolve(320, 240, None).unwrap();
-        assert_eq!(d.intrinsics, Intrinsics::default_for(320, 240));
-        // The model's [camera], then any of --fx .. --cy over it, then the shared flags.
-        assert_eq!(args(CameraSensor::Stereo).resolve(320, 240, Some(model)).unwrap().source, {
-            CameraSource::Params
-        });
-        let fx = CameraArgs { fx: Some(500.0), ..args(CameraSensor::Stereo) };
-        let c = fx.resolve(320, 240, Some(model)).unwrap();
-        assert_eq!(
-            (c.source, c.intrinsics.fx, c.intrinsics.cx),
-            (CameraSource::Flag, 500.0, 300.0)
-        );
-        let fov = LensArgs { camera: None, fov_deg: Some(90.0) };
-        let c = CameraArgs { lens: fov.clone(), ..args(CameraSensor::Xtion) };
-        let c = c.resolve(320, 240, Some(model)).unwrap();
-        assert_eq!(c.source, CameraSource::Flag);
-        assert!((c.intrinsics.fx - 160.0).abs() < 1e-9, "{}", c.intrinsics.fx);
-        // Both kinds at once (serve's query can ask for it) are refused.
-        assert!(CameraArgs { lens: fov, ..fx }.resolve(320, 240, None).is_err());
-    }
 }

@@ -34,17 +34,13 @@ impl ApiError {
     /// for a GPU device fault (the server's, not the client's: retry later or elsewhere),
     /// 500 for an operating-system failure on the server's own files.
     pub fn from_pipeline(e: &Error, dir: &Path) -> Self {
-        let status = match e {
-            Error::Decoding { .. }
-            | Error::Unsupported { .. }
-            | Error::Input { .. }
-            | Error::Parameter { .. } => StatusCode::BAD_REQUEST,
-            Error::Limits { .. } => StatusCode::PAYLOAD_TOO_LARGE,
-            Error::Device { .. } => StatusCode::SERVICE_UNAVAILABLE,
-            Error::Io { .. } => StatusCode::INTERNAL_SERVER_ERROR,
-        };
         let prefix = format!("{}{}", dir.display(), std::path::MAIN_SEPARATOR);
-        ApiError::new(status, e.kind(), e.to_string().replace(&prefix, ""))
+        ApiError::new(status_of(e), e.kind(), e.to_string().replace(&prefix, ""))
+    }
+
+    /// An error that names no uploaded file (a bad query value), with its kind's status.
+    pub fn from_error(e: &Error) -> Self {
+        ApiError::new(status_of(e), e.kind(), e.to_string())
     }
 
     /// A malformed request: no frame, an unknown multipart field, an unreadable body.
@@ -119,6 +115,19 @@ impl IntoResponse for ApiError {
         }
         response.extensions_mut().insert(ErrorKind(self.kind));
         response
+    }
+}
+
+/// The status an error's kind calls for (see [`ApiError::from_pipeline`]).
+fn status_of(e: &Error) -> StatusCode {
+    match e {
+        Error::Decoding { .. }
+        | Error::Unsupported { .. }
+        | Error::Input { .. }
+        | Error::Parameter { .. } => StatusCode::BAD_REQUEST,
+        Error::Limits { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+        Error::Device { .. } => StatusCode::SERVICE_UNAVAILABLE,
+        Error::Io { .. } => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
 

@@ -6,13 +6,12 @@
 use super::answer::ApiError;
 use super::queue::Outcome;
 use super::upload::Upload;
-use crate::cli::classify_named;
-use crate::cli::{scene_json, sort_scene_file, CameraArgs};
+use crate::camera::SceneCamera;
 use crate::error::Error;
 use crate::io::DepthReadOptions;
 use crate::params::CheckedParams;
 use crate::recogniser::Recogniser;
-use crate::sorting::SortParams;
+use crate::sorting::{scene_json, sort_scene_file, SortParams};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tempfile::TempDir;
@@ -32,7 +31,7 @@ pub struct SortSceneJob {
     pub upload: Upload,
     pub depth_scale_mm: f32,
     /// The intrinsics for the grasps' camera coordinates (`?sensor=&fx=...`).
-    pub camera: CameraArgs,
+    pub camera: SceneCamera,
 }
 
 /// A frame to classify, as uploaded.
@@ -81,7 +80,10 @@ impl JobContext {
             DepthReadOptions { depth_scale_mm: job.depth_scale_mm, max_pixels: self.max_pixels };
         let (dir, depth, mask) = stage(&job.upload)?;
         let shown = Path::new(&job.upload.depth.name);
-        classify_named(&self.recogniser, &self.params, &depth, mask.as_deref(), &read, shown)
+        let recogniser = &self.recogniser;
+        recogniser
+            .classify_file(&self.params, &depth, mask.as_deref(), &read, shown)
+            .map(|c| serde_json::to_value(c).expect("a classification serialises"))
             .map_err(|e| ApiError::from_pipeline(&e, dir.path()))
     }
 }

@@ -15,7 +15,7 @@ use super::metrics::Endpoint;
 use super::queue::Refused;
 use super::state::AppState;
 use super::upload::{read_upload, Upload};
-use crate::cli::{CameraArgs, CameraSensor, LensArgs};
+use crate::camera::{CameraSensor, Lens, SceneCamera};
 use axum::extract::{DefaultBodyLimit, Query, Request, State};
 use axum::http::{header, StatusCode};
 use axum::middleware::{self, Next};
@@ -78,7 +78,7 @@ struct SortSceneQuery {
 async fn classify(State(state): State<Arc<AppState>>, req: Request) -> Response {
     let answer = queued(&state, req, |q: ClassifyQuery, upload| {
         let depth_scale_mm = q.depth_scale.unwrap_or(1.0);
-        (q.deadline_ms, Job::Classify(ClassifyJob { upload, depth_scale_mm }))
+        Ok((q.deadline_ms, Job::Classify(ClassifyJob { upload, depth_scale_mm })))
     });
     respond(answer.await)
 }
@@ -86,11 +86,12 @@ async fn classify(State(state): State<Arc<AppState>>, req: Request) -> Response 
 async fn sort_scene(State(state): State<Arc<AppState>>, req: Request) -> Response {
     let answer = queued(&state, req, |q: SortSceneQuery, upload| {
         let stated = q.fov_deg.is_some() || [q.fx, q.fy, q.cx, q.cy].iter().any(Option::is_some);
-        let lens = match stated {
-            true => LensArgs { camera: None, fov_deg: q.fov_deg },
-            false => state.lens.clone(),
+        let lens = match (stated, q.fov_deg) {
+            (true, Some(deg)) => Some(Lens::fov("fov_deg", deg)?),
+            (true, None) => None,
+            (false, _) => state.lens,
         };
-        let camera = CameraArgs {
+        let camera = SceneCamera {
             sensor: q.sensor.unwrap_or(CameraSensor::Stereo),
             lens,
             fx: q.fx,
@@ -99,7 +100,7 @@ async fn sort_scene(State(state): State<Arc<AppState>>, req: Request) -> Respons
             cy: q.cy,
         };
         let depth_scale_mm = q.depth_scale.unwrap_or(1.0);
-        (q.deadline_ms, Job::SortScene(SortSceneJob { upload, depth_scale_mm, camera }))
+        Ok((q.deadline_ms, Job::SortScene(SortSceneJob { upload, depth_scale_mm, camera })))
     });
     respond(answer.await)
 }
@@ -116,12 +117,12 @@ fn respond(answer: Result<serde_json::Value, ApiError>) -> Response {
 async fn queued<Q: serde::de::DeserializeOwned>(
     state: &AppState,
     req: Request,
-    make: impl FnOnce(Q, Upload) -> (Option<u64>, Job),
+    make: impl FnOnce(Q, Upload) -> crate::error::Result<(Option<u64>, Job)>,
 ) -> Result<serde_json::Value, ApiError> {
     let Query(query) =
         Query::<Q>::try_from_uri(req.uri()).map_err(|r| ApiError::parameter(r.body_text()))?;
     let upload = read_upload(req, state.max_body_bytes).await?;
-    let (deadline_ms, job) = make(query, upload);
+    let (deadline_ms, job) = make(query, upload).map_err(|e| ApiError::from_error(&e))?;
     let deadline = match deadline_ms {
         Some(0) => return Err(ApiError::parameter("deadline_ms must be at least 1")),
         Some(ms) => state.deadline.min(Duration::from_millis(ms)),

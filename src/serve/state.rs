@@ -5,7 +5,7 @@ use super::metrics::Metrics;
 use super::queue::JobQueue;
 use super::warm_up::warm_up;
 use crate::backend::{Backend, BackendChoice};
-use crate::cli::LensArgs;
+use crate::camera::Lens;
 use crate::error::{Error, Result};
 use crate::model::{Model, MODEL_VERSION};
 use crate::recogniser::Recogniser;
@@ -39,7 +39,7 @@ pub struct ServeConfig {
     /// to start when they disagree.
     pub check_gpu: bool,
     /// `--camera` / `--fov-deg`: the lens of frames whose request states none.
-    pub lens: LensArgs,
+    pub lens: Option<Lens>,
 }
 
 impl ServeConfig {
@@ -57,7 +57,6 @@ impl ServeConfig {
                 return Err(Error::parameter(format!("{flag} must be at least 1")));
             }
         }
-        self.lens.lens()?;
         Ok(())
     }
 }
@@ -71,7 +70,7 @@ pub struct AppState {
     pub deadline: Duration,
     pub max_body_bytes: usize,
     /// The server's `--camera` / `--fov-deg`, for sort-scene requests that state no camera.
-    pub lens: LensArgs,
+    pub lens: Option<Lens>,
     /// `GET /v1/health` without `uptime_s` and the live queue numbers.
     pub health: Value,
 }
@@ -81,7 +80,7 @@ impl AppState {
     /// workers.
     pub fn start(config: &ServeConfig) -> Result<AppState> {
         let model = Model::load(&config.model)?;
-        let params = model.frame_params()?.with_lens(config.lens.lens()?);
+        let params = model.frame_params()?.with_lens(config.lens);
         let backend = Backend::open(config.backend)?;
         // One device queue: a second GPU worker would only wait on the first.
         let workers = match backend.engine() {
@@ -125,7 +124,7 @@ impl AppState {
             started: Instant::now(),
             deadline: config.deadline,
             max_body_bytes: config.max_body_bytes,
-            lens: config.lens.clone(),
+            lens: config.lens,
             health,
         })
     }

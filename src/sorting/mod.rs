@@ -14,8 +14,10 @@
 //! 5. grasp triplets (ridge point, two contour points) on the target ([`kernels_ref::grasp`]),
 //!    ranked by flatness, with camera coordinates and approach directions.
 
+mod file;
 pub mod scene;
 pub mod sim;
 pub mod viz;
 
+pub use file::{scene_json, sort_scene_file};
 pub use scene::{sort_scene, Grasp, SceneInput, SceneResult, SegmentInfo, SortParams};
