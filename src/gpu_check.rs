@@ -11,9 +11,15 @@ use crate::error::{Error, Result};
 use crate::pipeline::FrameFeatures;
 use kernels_ref::grid::Grid;
 
+// The one table of GPU-against-CPU tolerances: `check-gpu`, `serve --check-gpu` and the
+// conformance tests (`tests/gpu_conformance/support.rs`) all read these.
+
 /// Float maps and descriptors: at most 1e-4 relative, or 1e-5 absolute below 0.1.
 pub const FLOAT_RELATIVE: f64 = 1e-4;
-const FLOAT_FLOOR: f64 = 0.1;
+/// Below this magnitude the float tolerance is absolute: [`FLOAT_ABSOLUTE`].
+pub const FLOAT_FLOOR: f64 = 0.1;
+/// `FLOAT_RELATIVE * FLOAT_FLOOR`.
+pub const FLOAT_ABSOLUTE: f64 = FLOAT_RELATIVE * FLOAT_FLOOR;
 /// Shape-index classes: at most this fraction of the pixels may differ.
 pub const CLASS_DISAGREEMENT: f64 = 1e-3;
 /// Ridge and contour sets: differing pixels as a fraction of the CPU's set (thresholds met

@@ -1,6 +1,6 @@
 //! shape_index.wgsl against `curvature_maps` + `shape_index_maps`.
 
-use crate::support::engine_or_skip;
+use crate::support::{engine_or_skip, CLASS_AGREEMENT, MAP_ABSOLUTE, MAP_RELATIVE};
 use clothsort::gpu::{DerivativeMaps, GpuEngine, ShapeIndexMaps};
 use kernels_ref::bspline_surface::SurfaceMaps;
 use kernels_ref::curvature::curvature_maps;
@@ -9,15 +9,14 @@ use kernels_ref::rng::SplitMix64;
 use kernels_ref::shape_index::shape_index_maps;
 use std::time::Instant;
 
-/// k1 and k2 may differ by this much relative to the CPU value...
-const K_RELATIVE: f32 = 1e-4;
-/// ...or by this much absolute (curvatures near zero).
-const K_ABSOLUTE: f32 = 1e-5;
+/// k1 and k2 may differ by the float tolerance relative to the CPU value...
+const K_RELATIVE: f32 = MAP_RELATIVE;
+/// ...or absolute (curvatures near zero).
+const K_ABSOLUTE: f32 = MAP_ABSOLUTE;
 /// Shape index, absolute (lavapipe's atan2 alone differs by up to ~2.2e-6).
-const SI_ABSOLUTE: f32 = 1e-5;
-/// At least this fraction of class labels must agree (edges and the planar threshold may
-/// flip a few).
-const CLASS_AGREEMENT: f64 = 0.999;
+const SI_ABSOLUTE: f32 = MAP_ABSOLUTE;
+// Class labels: at least CLASS_AGREEMENT identical (edges and the planar threshold may flip
+// a few).
 
 /// Owned derivative maps of one test surface.
 struct Surface {

@@ -6,14 +6,18 @@ use clothsort::gpu::GpuEngine;
 use kernels_ref::grid::Grid;
 use std::path::{Path, PathBuf};
 
+use clothsort::gpu_check::{CLASS_DISAGREEMENT, DENSE_BLOCK_L1, FLOAT_ABSOLUTE, FLOAT_RELATIVE};
+
+// The tolerances are `check-gpu`'s own (`clothsort::gpu_check`), in the forms these tests use.
+
 /// Float maps agree when within this relative difference...
-pub const MAP_RELATIVE: f32 = 1e-4;
+pub const MAP_RELATIVE: f32 = FLOAT_RELATIVE as f32;
 /// ...or this absolute one.
-pub const MAP_ABSOLUTE: f32 = 1e-5;
+pub const MAP_ABSOLUTE: f32 = FLOAT_ABSOLUTE as f32;
 /// Class maps: at least this fraction of pixels identical.
-pub const CLASS_AGREEMENT: f64 = 0.999;
+pub const CLASS_AGREEMENT: f64 = 1.0 - CLASS_DISAGREEMENT;
 /// Normalised histograms: at most this L1 distance.
-pub const HISTOGRAM_L1: f64 = 1e-3;
+pub const HISTOGRAM_L1: f64 = DENSE_BLOCK_L1;
 
 /// The engine; a missing adapter fails the test unless `CLOTHSORT_SKIP_GPU_TESTS=1`
 /// ([`clothsort::gpu::engine_for_tests`]).
