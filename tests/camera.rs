@@ -305,13 +305,7 @@ fn classify_notes_an_assumed_lens_once_and_a_footprint_far_from_the_models() {
         [mm[2], mm[0], mm[3]]
     );
 
-    let base = manifest.parent().unwrap();
-    let rows: Vec<Vec<String>> = std::fs::read_to_string(&manifest)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let (base, rows) = manifest_rows(&manifest);
     let (d0, d3) = (base.join(&rows[0][0]), base.join(&rows[3][0]));
     let (m0, m3) = (base.join(&rows[0][1]), base.join(&rows[3][1]));
     let classify = |extra: &[&str]| {
@@ -377,6 +371,17 @@ fn classify_notes_an_assumed_lens_once_and_a_footprint_far_from_the_models() {
     }
 }
 
+/// The manifest's folder and its rows, split at commas.
+fn manifest_rows(manifest: &Path) -> (&Path, Vec<Vec<String>>) {
+    let rows = std::fs::read_to_string(manifest)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (manifest.parent().unwrap(), rows)
+}
+
 /// The scores of every frame `classify` printed.
 fn scores_of(o: &Output) -> Vec<Vec<f64>> {
     String::from_utf8_lossy(&o.stdout)
@@ -400,13 +405,7 @@ fn a_model_adapted_to_its_own_training_frames_scores_as_before() {
     let learn =
         ["--blocks", "L,S,T", "--multiclass", "ovr", "--cache", s(&cache), "--backend", "cpu"];
     ok(&[&["train", "--manifest", s(&manifest), "--out", s(&model)][..], &learn[..]].concat());
-    let base = manifest.parent().unwrap();
-    let rows: Vec<Vec<String>> = std::fs::read_to_string(&manifest)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let (base, rows) = manifest_rows(&manifest);
     assert_eq!(rows.len(), 4);
     let paths: Vec<PathBuf> =
         rows.iter().flat_map(|r| [base.join(&r[0]), base.join(&r[1])]).collect();

@@ -1,7 +1,8 @@
 //! `clothsort adapt`: a trained model adapted to the sensor it will meet, from unlabeled
 //! depth maps of that sensor (see `alignment` and docs/robustness.md).
 
-use super::{check_masks, FrameArgs, LensArgs};
+use super::check_masks;
+use super::learn::ModelFramesArgs;
 use crate::backend::Backend;
 use crate::camera::CameraTally;
 use crate::dataset::FrameRecord;
@@ -20,21 +21,14 @@ pub struct AdaptArgs {
     /// The adapted model to write (may be --model itself).
     #[arg(long)]
     pub out: PathBuf,
-    /// Unlabeled depth maps from the sensor the model will meet: at least 2, better 50 or
-    /// more, of garments like those it will sort (their categories are not asked for).
-    #[arg(required = true)]
-    pub depth: Vec<PathBuf>,
-    /// Masks, one per depth map in the same order (0 background, 1 table, 2 garment).
-    #[arg(long)]
-    pub mask: Vec<PathBuf>,
-    /// The camera of the depth maps (wins over the model's [camera]).
+    // Unlabeled frames from the sensor the model will meet: at least 2, better 50 or more, of
+    // garments like those it will sort (their categories are not asked for).
     #[command(flatten)]
-    pub lens: LensArgs,
-    #[command(flatten)]
-    pub frame: FrameArgs,
+    pub frames: ModelFramesArgs,
 }
 
-pub fn adapt_command(a: &AdaptArgs) -> Result<()> {
+pub fn adapt_command(c: &AdaptArgs) -> Result<()> {
+    let a = &c.frames;
     check_masks(&a.mask, &a.depth)?;
     if a.depth.len() < 2 {
         return Err(Error::parameter(format!(
@@ -43,7 +37,7 @@ pub fn adapt_command(a: &AdaptArgs) -> Result<()> {
         )));
     }
     let lens = a.lens.lens()?;
-    let mut model = Model::load(&a.model)?;
+    let mut model = Model::load(&c.model)?;
     let params = model.frame_params()?.with_lens(lens);
     let read = a.frame.read.read_options();
     let backend = Backend::open(a.frame.backend)?;
@@ -60,12 +54,12 @@ pub fn adapt_command(a: &AdaptArgs) -> Result<()> {
     bar.finish_and_clear();
     cameras.print_note();
     model.adapt_to(&frames)?;
-    model.save(&a.out)?;
+    model.save(&c.out)?;
     eprintln!(
         "clothsort adapt: {} on {} unlabeled frames of the new sensor: {}",
-        a.model.display(),
+        c.model.display(),
         frames.len(),
-        a.out.display()
+        c.out.display()
     );
     Ok(())
 }

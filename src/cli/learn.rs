@@ -315,7 +315,14 @@ pub fn train_model(frames: &[FrameRecord], a: &LearnArgs) -> Result<Model> {
 pub struct ClassifyArgs {
     #[arg(long)]
     pub model: PathBuf,
-    /// Depth maps to classify.
+    #[command(flatten)]
+    pub frames: ModelFramesArgs,
+}
+
+/// Depth maps for a trained model (`classify`, `adapt`), with their masks, lens and backend.
+#[derive(Args, Debug)]
+pub struct ModelFramesArgs {
+    /// Depth maps (any format `features` reads).
     #[arg(required = true)]
     pub depth: Vec<PathBuf>,
     /// Masks, one per depth map in the same order (0 background, 1 table, 2 garment).
@@ -328,10 +335,11 @@ pub struct ClassifyArgs {
     pub frame: FrameArgs,
 }
 
-pub fn classify_command(a: &ClassifyArgs) -> Result<()> {
+pub fn classify_command(c: &ClassifyArgs) -> Result<()> {
+    let a = &c.frames;
     check_masks(&a.mask, &a.depth)?;
     let lens = a.lens.lens()?;
-    let model = Model::load(&a.model)?;
+    let model = Model::load(&c.model)?;
     let params = model.frame_params()?.with_lens(lens);
     let read = a.frame.read.read_options();
     let footprint = model.pixel_footprint;

@@ -55,8 +55,8 @@ pub enum Command {
     Train(TrainArgs),
     /// Categories of depth maps, one JSON line each, with a trained model.
     Classify(ClassifyArgs),
-    /// Adapts a trained model to another sensor from unlabeled depth maps of it (moment
-    /// matching of the raw features; see docs/robustness.md).
+    /// Adapts a trained model to another sensor from unlabeled depth maps of it (at least 2,
+    /// better 50 or more; moment matching of the raw features, see docs/robustness.md).
     Adapt(adapt::AdaptArgs),
     /// The paper's comparisons (Tables I-III, codebook-size curve) on a dataset, into a report.
     Experiments(ExperimentsArgs),
