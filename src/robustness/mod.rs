@@ -369,12 +369,14 @@ impl Context<'_> {
                 let raw_train = fused(0..training.len());
                 let mut raw_test = fused(training.len()..tested);
                 if s.adapt {
+                    let source = ColumnMoments::fit(&raw_train)?;
                     let mut reference_at = tested;
                     let mut test_at = 0;
                     for (test, reference) in split.test.iter().zip(&references) {
                         if !reference.is_empty() {
                             let target = fused(reference_at..reference_at + reference.len());
-                            adapt_rows(&raw_train, &target, &mut raw_test, test_at, test.len())?;
+                            let rows = test_at..test_at + test.len();
+                            adapt_rows(&source, &target, &mut raw_test, rows)?;
                         }
                         reference_at += reference.len();
                         test_at += test.len();
@@ -443,17 +445,18 @@ impl Context<'_> {
     }
 }
 
-/// Moment-matches rows `at..at + n` of `rows` from the `target` frames onto `source`.
+/// Moment-matches rows `which` of `rows` from the `target` frames onto the training
+/// frames' moments `source`.
 fn adapt_rows(
-    source: &Samples,
+    source: &ColumnMoments,
     target: &Samples,
     rows: &mut Samples,
-    at: usize,
-    n: usize,
+    which: std::ops::Range<usize>,
 ) -> Result<()> {
-    let alignment = MomentAlignment::new(ColumnMoments::fit(source)?, ColumnMoments::fit(target)?)?;
+    let alignment = MomentAlignment::new(source.clone(), ColumnMoments::fit(target)?)?;
     let cols = rows.cols();
-    for row in rows.data_mut()[at * cols..(at + n) * cols].chunks_exact_mut(cols.max(1)) {
+    let data = &mut rows.data_mut()[which.start * cols..which.end * cols];
+    for row in data.chunks_exact_mut(cols.max(1)) {
         alignment.align_row(row);
     }
     Ok(())
