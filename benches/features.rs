@@ -4,8 +4,8 @@
 //! Each `stage/*` runs on the whole frame; `dense_stages` (height map to LBP) and
 //! `whole_frame` are the pipeline as `features` runs it, on the garment's fit window.
 
+use clothsort::features::{dense_features, extract_features};
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::{dense_features, extract_features};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::BSplineSurface;

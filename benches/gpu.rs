@@ -5,7 +5,7 @@
 //! runs (there the maps stay on the device between stages). Without an adapter the GPU rows
 //! are skipped with a note.
 
-use clothsort::backend::{Backend, BackendChoice};
+use clothsort::features::{Backend, BackendChoice};
 use clothsort::gpu::{DerivativeMaps, GpuEngine};
 use clothsort::params::CheckedParams;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};

@@ -3,12 +3,12 @@
 //! (840 training frames x 539 fused features, 5 classes), and `--tune` on that size.
 //! `cargo bench --bench learn`.
 
-use clothsort::backend::{Backend, BackendChoice};
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::classifier::svm::{fit, SvmParams};
 use clothsort::classifier::Samples;
 use clothsort::dataset::{load_frames, FrameRecord};
 use clothsort::encoding::{bof_encode, fit_codebook, llc_encode, BofNorm, KMeansParams, LlcParams};
+use clothsort::features::{Backend, BackendChoice};
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::gpu::GpuEngine;
 use clothsort::io::{DepthReadOptions, Manifest};

@@ -1,13 +1,13 @@
 //! What the classifiers learn from: per-frame feature records, read back from the folder
 //! `clothsort extract` wrote (computing missing frames first), or from a feature table.
 
-use crate::backend::Backend;
 use crate::classifier::Samples;
 use crate::error::{Error, Result};
 use crate::extract::{extract, frame_key, ExtractOptions, Shard};
+use crate::features::Backend;
+use crate::features::FrameFeatures;
 use crate::io::{read_npy_matrix_f32, Manifest};
 use crate::params::CheckedParams;
-use crate::pipeline::FrameFeatures;
 use kernels_ref::bsp::CONTROLS as BSP_DIMS;
 use kernels_ref::finddd::FINDDD_DIMS;
 use serde_json::Value;

@@ -13,12 +13,12 @@
 //! output folder, rebuilt at the end of each run, so shards running on several machines into
 //! one shared folder leave a complete index behind the last one.
 
-use crate::backend::Backend;
 use crate::camera::{camera_json, CameraSource, CameraTally, UsedCamera};
 use crate::error::{Error, Result};
+use crate::features::features_of_files;
+use crate::features::Backend;
 use crate::io::{write_atomic, write_npy_matrix_f32, DepthReadOptions, Manifest, ManifestFrame};
 use crate::params::CheckedParams;
-use crate::pipeline::features_of_files;
 use crate::progress::progress_bar;
 use crate::report::features_json;
 use kernels_ref::finddd::FINDDD_DIMS;

@@ -8,7 +8,7 @@
 //! thresholds differently, so class maps and pixel sets are compared by agreement ratio.
 
 use crate::error::{Error, Result};
-use crate::pipeline::FrameFeatures;
+use crate::features::FrameFeatures;
 use kernels_ref::grid::Grid;
 
 // The one table of GPU-against-CPU tolerances: `check-gpu`, `serve --check-gpu` and the
@@ -271,8 +271,8 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/cloD02321.png");
         let read = crate::io::DepthReadOptions::default();
         let params = crate::params::CheckedParams::default();
-        let cpu = crate::backend::Backend::cpu();
-        crate::pipeline::features_of_files(&cpu, &path, None, &read, &params, true).unwrap()
+        let cpu = crate::features::Backend::cpu();
+        crate::features::features_of_files(&cpu, &path, None, &read, &params, true).unwrap()
     }
 
     fn failing(gpu: &FrameFeatures, cpu: &FrameFeatures) -> Vec<&'static str> {

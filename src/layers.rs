@@ -3,12 +3,13 @@
 //!
 //! 1. base: errors, readers and writers, stage parameters, cameras, progress, plots, the
 //!    bundled frames, the generator;
-//! 2. frame features: the CPU pipeline, the GPU engine, the backend that picks per frame,
-//!    `extract` and the per-frame records;
-//! 3. learning: encodings, classifiers, scaling and adaptation, fusion, evaluation, tuning,
+//! 2. the GPU engine: the stages' shaders, buffers and recordings, one stage at a time;
+//! 3. frame features: the stage list and its CPU and GPU executors, the backend that picks
+//!    per frame, the GPU-against-CPU check, `extract` and the per-frame records;
+//! 4. learning: encodings, classifiers, scaling and adaptation, fusion, evaluation, tuning,
 //!    models, the recogniser, the experiments and robustness reports;
-//! 4. sorting;
-//! 5. the applications: `cli` and `serve` (the CLI starts the server; the server never uses
+//! 5. sorting;
+//! 6. the applications: `cli` and `serve` (the CLI starts the server; the server never uses
 //!    the CLI).
 //!
 //! A module may use its own layer and those below. Two exceptions, both data types rather
@@ -32,27 +33,26 @@ mod tests {
         ("bundled", 1),
         ("synth", 1),
         ("layers", 1),
-        ("pipeline", 2),
-        ("backend", 2),
         ("gpu", 2),
-        ("gpu_check", 2),
-        ("extract", 2),
-        ("report", 2),
-        ("dataset", 2),
-        ("encoding", 3),
-        ("classifier", 3),
-        ("scaler", 3),
-        ("alignment", 3),
-        ("fusion", 3),
-        ("eval", 3),
-        ("tune", 3),
-        ("model", 3),
-        ("recogniser", 3),
-        ("experiments", 3),
-        ("robustness", 3),
-        ("sorting", 4),
-        ("serve", 5),
-        ("cli", 5),
+        ("features", 3),
+        ("gpu_check", 3),
+        ("extract", 3),
+        ("report", 3),
+        ("dataset", 3),
+        ("encoding", 4),
+        ("classifier", 4),
+        ("scaler", 4),
+        ("alignment", 4),
+        ("fusion", 4),
+        ("eval", 4),
+        ("tune", 4),
+        ("model", 4),
+        ("recogniser", 4),
+        ("experiments", 4),
+        ("robustness", 4),
+        ("sorting", 5),
+        ("serve", 6),
+        ("cli", 6),
     ];
 
     /// (importing module, imported module) pairs allowed against the layer order.
@@ -148,8 +148,8 @@ mod tests {
     #[test]
     fn the_check_catches_what_it_is_for() {
         assert_eq!(
-            violations("pipeline", "use crate::cli::LensArgs;"),
-            ["pipeline imports crate::cli"]
+            violations("features", "use crate::cli::LensArgs;"),
+            ["features imports crate::cli"]
         );
         assert_eq!(
             violations("serve", "use crate::{error::Error, cli::classify};"),
@@ -164,6 +164,11 @@ mod tests {
             "the CLI starts the server"
         );
         assert!(violations("gpu", "use crate::encoding::Codebook;").is_empty(), "an exception");
+        assert_eq!(
+            violations("gpu", "use crate::features::FrameFeatures;"),
+            ["gpu imports crate::features"],
+            "the engine runs stages; the frame is the executor's"
+        );
         assert!(violations("sorting", "use crate::recogniser::Recogniser;").is_empty());
         assert!(violations("io", "use clothsort_crate::cli;").is_empty(), "not this crate");
         assert_eq!(violations("nowhere", ""), ["module `nowhere` has no layer in LAYERS"]);

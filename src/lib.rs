@@ -1,9 +1,8 @@
 //! clothsort: recognise the category of a garment from one depth map and find where to grasp it.
 //!
 //! The stages are defined by the CPU reference crate [`kernels_ref`]; this crate reads inputs,
-//! runs the pipeline, writes results and drives it all from the `clothsort` command line.
+//! runs a frame's stages (`features`), writes results and drives it all from the `clothsort` command line.
 pub mod alignment;
-pub mod backend;
 pub mod bundled;
 pub mod camera;
 pub mod classifier;
@@ -14,6 +13,7 @@ pub mod error;
 pub mod eval;
 pub mod experiments;
 pub mod extract;
+pub mod features;
 pub mod fusion;
 pub mod gpu;
 pub mod gpu_check;
@@ -21,7 +21,6 @@ pub mod io;
 pub mod layers;
 pub mod model;
 pub mod params;
-pub mod pipeline;
 pub mod plot;
 pub mod progress;
 pub mod recogniser;

@@ -6,7 +6,6 @@
 //! block, combined on the host). Random forests and GPs, and the min-max scaling, stay on the CPU
 //! (a few microseconds per frame).
 
-use crate::backend::Backend;
 use crate::camera::UsedCamera;
 use crate::classifier::choice::TrainedClassifier;
 use crate::classifier::svm::{BlockRbfSvm, Kernel};
@@ -14,12 +13,13 @@ use crate::classifier::{argmax, Classifier};
 use crate::dataset::FrameRecord;
 use crate::encoding::{BofNorm, CheckedLlcParams};
 use crate::error::Result;
+use crate::features::features_of_files;
+use crate::features::Backend;
 use crate::fusion::BspEncoding;
 use crate::gpu::{GpuCodebook, GpuEngine, GpuSupportVectors, GPU_MAX_NEIGHBOURS};
 use crate::io::DepthReadOptions;
 use crate::model::Model;
 use crate::params::CheckedParams;
-use crate::pipeline::features_of_files;
 use serde::Serialize;
 use serde_json::{Map, Value};
 use std::ops::Range;

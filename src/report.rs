@@ -1,8 +1,8 @@
 //! The `features` JSON object and the `--maps` directory.
 
 use crate::error::{Error, Result};
+use crate::features::FrameFeatures;
 use crate::io::{write_npy_f32, write_npy_matrix_f32, write_png_gray8, write_png_rgb8};
-use crate::pipeline::FrameFeatures;
 use crate::viz::{height_relief_rgb, overlay_rgb, si_class_rgb};
 use kernels_ref::grid::Grid;
 use serde_json::{json, Map, Value};

@@ -45,7 +45,7 @@ fn flat_table_has_no_shape_class() {
     assert_eq!((f.ridge_pixels, f.tsd_pairs), (0, 0));
     assert!(f.bsp.is_empty());
     // Without a mask nothing stands above the threshold: the frame has no garment.
-    let err = clothsort::pipeline::extract_features(&depth, None, &analytic_params(8.0), false)
+    let err = clothsort::features::extract_features(&depth, None, &analytic_params(8.0), false)
         .expect_err("a bare table has no garment");
     assert!(err.to_string().contains("no garment"), "{err}");
 }

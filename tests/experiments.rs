@@ -1,12 +1,12 @@
 //! `clothsort experiments` on a tiny two-sensor synthetic dataset: the tables are filled, every
 //! row shares the folds, a row equals `eval` of the same settings, and reruns use the cache.
 
-use clothsort::backend::Backend;
 use clothsort::classifier::choice::{ClassifierKind, ClassifierSettings};
 use clothsort::dataset::load_frames;
 use clothsort::eval::{evaluate_frames, EvalSettings};
 use clothsort::experiments::plan::PlanAtoms;
 use clothsort::experiments::{check_same_folds, run_experiments, ExperimentSettings};
+use clothsort::features::Backend;
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::io::Manifest;
 use clothsort::params::CheckedParams;

@@ -6,11 +6,10 @@
 
 mod common;
 
-use clothsort::backend::Backend;
+use clothsort::features::{features_of_files, Backend, FrameFeatures, STAGES};
 use clothsort::gpu_check::{compare_frames, l1_distance, DENSE_BLOCK_L1};
 use clothsort::io::DepthReadOptions;
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::{features_of_files, FrameFeatures};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -39,6 +38,19 @@ fn gpu_and_cpu_agree_on_the_ctu_frames() {
             assert!(check.passed(), "{name}: {check:?}");
         }
         assert!(!c.finddd.is_empty(), "{name}: no FINDDD region");
+    }
+}
+
+#[test]
+fn both_backends_time_every_stage_in_the_stage_lists_order() {
+    let Some(gpu) = common::gpu_or_skip() else { return };
+    for backend in [gpu, Backend::cpu()] {
+        let f = features(&backend, "cloD01158", false);
+        let keys: Vec<&str> = f.timings_ms.iter().map(|(k, _)| *k).collect();
+        assert_eq!(keys, STAGES.map(|s| s.name()), "{}", f.backend);
+        assert!(f.timings_ms.iter().all(|(_, ms)| ms.is_finite() && *ms >= 0.0));
+        // Some stage took measurable time: the laps are clock readings, not placeholders.
+        assert!(f.timings_ms.iter().any(|(_, ms)| *ms > 0.0), "{}", f.backend);
     }
 }
 
@@ -115,6 +127,15 @@ fn features_command_reports_its_backend_and_adapter() {
         v["blocks"][b].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
     };
     assert!(l1_distance(&block(&g, "si"), &block(&c, "si")) <= DENSE_BLOCK_L1);
+    // Both backends time the one stage list, under the same keys.
+    let keys = |v: &serde_json::Value| {
+        let mut k: Vec<String> = v["timings_ms"].as_object().unwrap().keys().cloned().collect();
+        k.sort();
+        k
+    };
+    let mut stages: Vec<String> = STAGES.iter().map(|s| s.name().to_string()).collect();
+    stages.sort();
+    assert_eq!((keys(&g), keys(&c)), (stages.clone(), stages));
     // auto takes a hardware GPU, never a software renderer such as lavapipe's llvmpipe.
     let software = clothsort::gpu::GpuEngine::new().unwrap().is_software();
     let (auto, stderr) = run_with_stderr("auto");

@@ -2,10 +2,10 @@
 
 mod common;
 
-use clothsort::backend::Backend;
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::dataset::{read_feature_table, FrameRecord};
 use clothsort::eval::{evaluate_frames, evaluate_table, EvalSettings};
+use clothsort::features::Backend;
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::io::Manifest;
 use clothsort::model::Model;

@@ -4,10 +4,10 @@
 
 mod common;
 
-use clothsort::backend::Backend;
+use clothsort::features::Backend;
+use clothsort::features::{features_of_files, FrameFeatures};
 use clothsort::io::DepthReadOptions;
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::{features_of_files, FrameFeatures};
 use common::*;
 use std::sync::OnceLock;
 

@@ -4,11 +4,11 @@
 //! library's encoder and classifier on the same folds, the report and PNGs are written, and a
 //! rerun (fewer block sets, conditions reordered) reads everything from the cache.
 
-use clothsort::backend::Backend;
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::classifier::Classifier;
 use clothsort::dataset::{load_frames, FrameRecord};
 use clothsort::eval::{evaluate_frames, label_indices, split_seed, EvalSettings, SharedFolds};
+use clothsort::features::Backend;
 use clothsort::fusion::{BlockSet, CodebookSettings, FeatureEncoder};
 use clothsort::io::Manifest;
 use clothsort::params::CheckedParams;

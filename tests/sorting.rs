@@ -3,7 +3,7 @@
 
 mod common;
 
-use clothsort::backend::Backend;
+use clothsort::features::Backend;
 use clothsort::model::Model;
 use clothsort::recogniser::Recogniser;
 use clothsort::sorting::sim::{depth_mm, run_sim, SimSettings};

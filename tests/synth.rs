@@ -1,9 +1,9 @@
 //! `clothsort synth`: determinism, manifests, masks that agree with depth, and per-category
 //! statistics that differ the way the fabrics do while single items overlap.
 
+use clothsort::features::extract_features;
 use clothsort::io::{read_depth, read_mask, DepthReadOptions, Manifest};
 use clothsort::params::CheckedParams;
-use clothsort::pipeline::extract_features;
 use clothsort::synth::{synth_frame, synthesize, Sensor, SynthParams};
 use kernels_ref::grid::Grid;
 use kernels_ref::height_map::{height_map, HeightMapParams};

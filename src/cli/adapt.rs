@@ -3,12 +3,12 @@
 
 use super::check_masks;
 use super::learn::ModelFramesArgs;
-use crate::backend::Backend;
 use crate::camera::CameraTally;
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
+use crate::features::features_of_files;
+use crate::features::Backend;
 use crate::model::Model;
-use crate::pipeline::features_of_files;
 use crate::progress::progress_bar;
 use clap::Args;
 use std::path::PathBuf;

@@ -3,13 +3,13 @@
 //! repository: the three CTU frames are in the binary.
 
 use super::{check_masks, load_params, ReadArgs};
-use crate::backend::{Backend, BackendChoice};
 use crate::bundled::{write_ctu_frame, CTU_FRAMES};
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
+use crate::features::features_of_files;
+use crate::features::{Backend, BackendChoice};
 use crate::gpu_check::{compare_answers, compare_frames, disagreement, Check};
 use crate::model::Model;
-use crate::pipeline::features_of_files;
 use crate::progress::progress_bar;
 use crate::recogniser::Recogniser;
 use clap::Args;
@@ -77,7 +77,7 @@ pub fn check_gpu_command(a: &CheckGpuArgs) -> Result<()> {
     };
     let mut reports = Vec::new();
     for (i, (name, depth, mask)) in frames.iter().enumerate() {
-        let run = |backend: &Backend| -> Result<(crate::pipeline::FrameFeatures, f64)> {
+        let run = |backend: &Backend| -> Result<(crate::features::FrameFeatures, f64)> {
             let start = Instant::now();
             let f = features_of_files(backend, depth, mask.as_deref(), &read, &params, true)?;
             Ok((f, start.elapsed().as_secs_f64() * 1e3))

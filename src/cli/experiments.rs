@@ -1,12 +1,12 @@
 //! `clothsort experiments`: the paper's tables on a dataset, cached and resumable.
 
 use super::{jobs, ComputeArgs};
-use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::cli::learn::TuneArgs;
 use crate::error::Result;
 use crate::experiments::plan::PlanAtoms;
 use crate::experiments::{run_experiments, ExperimentSettings};
+use crate::features::Backend;
 use crate::fusion::CodebookSettings;
 use clap::Args;
 use std::path::PathBuf;

@@ -1,7 +1,6 @@
 //! `eval`, `train` and `classify`: from per-frame features to categories.
 
 use super::{check_masks, ComputeArgs, FrameArgs, LensArgs};
-use crate::backend::Backend;
 use crate::camera::{CameraSource, CameraTally};
 use crate::classifier::choice::{ClassifierKind, ClassifierSettings, Fusion};
 use crate::classifier::svm::Multiclass;
@@ -9,6 +8,7 @@ use crate::dataset::{load_frames, read_feature_table, FrameRecord};
 use crate::encoding::{AtomWeighting, LlcParams, AUTHORS_CODE_SIGMA, PAPER_SIGMA};
 use crate::error::{Error, Result};
 use crate::eval::{evaluate_frames, evaluate_table, EvalReport, EvalSettings};
+use crate::features::Backend;
 use crate::fusion::{BlockSet, BspEncoding, CodebookSettings};
 use crate::io::Manifest;
 use crate::model::{Model, PixelFootprint};

@@ -1,13 +1,13 @@
 //! The `clothsort` command line.
 
-use crate::backend::{Backend, BackendChoice};
 use crate::bundled::{write_ctu_frame, CTU_FRAMES};
 use crate::error::{Error, Result};
 use crate::extract::{extract, ExtractOptions, Shard};
+use crate::features::features_of_files;
+use crate::features::{Backend, BackendChoice};
 use crate::io::Manifest;
 use crate::io::{DepthReadOptions, DEFAULT_MAX_PIXELS};
 use crate::params::{CheckedParams, FeatureParams};
-use crate::pipeline::features_of_files;
 use crate::report::{features_json, write_maps};
 use clap::{Args, Parser, Subcommand};
 use kernels_ref::shape_index::SI_CLASS_NAMES;

@@ -1,9 +1,9 @@
 //! `clothsort robustness`: train-condition x test-condition accuracy matrices.
 
 use super::{jobs, load_params, ComputeArgs};
-use crate::backend::Backend;
 use crate::cli::learn::ClassifierArgs;
 use crate::error::Result;
+use crate::features::Backend;
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::robustness::{run_robustness, RobustnessSettings};
 use clap::Args;

@@ -1,8 +1,8 @@
 //! `clothsort serve`: the command-line face of [`crate::serve`].
 
 use super::{LensArgs, SortParamArgs};
-use crate::backend::BackendChoice;
 use crate::error::{Error, Result};
+use crate::features::BackendChoice;
 use crate::io::DEFAULT_MAX_PIXELS;
 use crate::serve::ServeConfig;
 use clap::Args;

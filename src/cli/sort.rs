@@ -1,9 +1,9 @@
 //! `sort-scene` and `sort-sim`: the sorting perception on one frame, and its simulation.
 
 use super::{FrameArgs, LensArgs};
-use crate::backend::{Backend, BackendChoice};
 use crate::camera::{CameraSensor, CameraTally, SceneCamera};
 use crate::error::{Error, Result};
+use crate::features::{Backend, BackendChoice};
 use crate::model::Model;
 use crate::recogniser::Recogniser;
 use crate::sorting::{scene_json, sort_scene_file, SceneResult, SortParams};

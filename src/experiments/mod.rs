@@ -10,11 +10,11 @@ pub mod cache;
 pub mod plan;
 mod report;
 
-use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::dataset::{load_frames, FrameRecord};
 use crate::error::{Error, Result};
 use crate::eval::{evaluate_rows, EvalReport, EvalTimings, RowSettings, SharedFolds};
+use crate::features::Backend;
 use crate::fusion::{BlockSet, CodebookSettings};
 use crate::io::Manifest;
 use crate::params::CheckedParams;

@@ -3,7 +3,8 @@
 //!
 //! Runs on any Vulkan adapter wgpu finds, lavapipe (Mesa's CPU driver) included. Stages take
 //! and return [`DeviceBuffer`]s recorded into one command buffer, so a frame's maps stay on
-//! the device between stages and only features come back.
+//! the device between stages and only features come back. The whole frame on the engine is
+//! the GPU executor in `src/features/gpu.rs`.
 
 mod bof;
 mod bsp;
@@ -13,7 +14,6 @@ mod contours;
 mod distance_transform;
 mod engine;
 mod finddd;
-mod frame;
 mod height_map;
 mod host;
 mod lbp;
@@ -28,10 +28,14 @@ mod thinning;
 mod wgsl_layout;
 
 pub use bsp::{PatchFit, PatchStatus};
+pub(crate) use bspline_surface::SurfaceBuffers;
 pub use buffers::DeviceBuffer;
+pub(crate) use buffers::{ReadBack, Recording};
 pub use engine::{GpuEngine, Shader, ALL_SHADERS};
-pub use frame::extract_features;
+pub(crate) use host::to_words;
+pub(crate) use lbp::lbp_features_from_counts;
 pub use llc::{GpuCodebook, GPU_MAX_NEIGHBOURS};
+pub(crate) use majority_filter::si_histogram_from_counts;
 pub use majority_filter::MAX_MAJORITY_RADIUS;
 pub use shape_index::{DerivativeMaps, ShapeIndexMaps};
 pub use svm_kernel::GpuSupportVectors;

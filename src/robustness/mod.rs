@@ -23,13 +23,13 @@ mod split;
 pub use split::{condition_split, ConditionSplit};
 
 use crate::alignment::{ColumnMoments, MomentAlignment};
-use crate::backend::Backend;
 use crate::classifier::choice::ClassifierSettings;
 use crate::classifier::Samples;
 use crate::dataset::{load_frames, FrameRecord};
 use crate::encoding::CheckedLlcParams;
 use crate::error::{Error, Result};
 use crate::eval::{label_indices, run_split, split_seed, EvalReport, SharedFolds};
+use crate::features::Backend;
 use crate::fusion::{
     block_layout, fit_descriptor_codebook, fuse, local_code, Block, BlockSet, BspEncoding,
     CodebookSettings, Descriptor, LocalCodes,

@@ -5,13 +5,13 @@
 //! relies on it.
 
 use super::jobs::JobContext;
-use crate::backend::Backend;
 use crate::bundled::{write_ctu_frame, CTU_FRAMES};
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
+use crate::features::features_of_files;
+use crate::features::Backend;
 use crate::gpu_check::{compare_frames, disagreement};
 use crate::io::DepthReadOptions;
-use crate::pipeline::features_of_files;
 use serde_json::{json, Value};
 use std::time::Instant;
 

@@ -2,8 +2,8 @@
 
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
+use crate::features::Timer;
 use crate::params::CheckedParams;
-use crate::pipeline::Timer;
 use crate::recogniser::Recogniser;
 use kernels_ref::components::{remove_small_components, Connectivity};
 use kernels_ref::grasp::{camera_point, grasp_candidates, surface_normal_camera, GraspParams};
@@ -142,7 +142,7 @@ pub fn sort_scene(
     sort: &SortParams,
     input: &SceneInput<'_>,
 ) -> Result<SceneResult> {
-    crate::backend::on_pool_thread(|| scene_stages(recogniser, params, sort, input))
+    crate::features::on_pool_thread(|| scene_stages(recogniser, params, sort, input))
 }
 
 fn scene_stages(

@@ -2,8 +2,8 @@
 //! masks, parameter sets, pipeline runs and small PNG encoders.
 #![allow(dead_code)] // each test crate uses its own subset
 
+use clothsort::features::{extract_features, FrameFeatures, Maps};
 use clothsort::params::{CheckedParams, FeatureParams};
-use clothsort::pipeline::{extract_features, FrameFeatures, Maps};
 use kernels_ref::curvature::principal_curvatures;
 use kernels_ref::grid::Grid;
 use std::path::{Path, PathBuf};
@@ -17,8 +17,8 @@ pub const LABEL_GARMENT: u8 = 2;
 
 /// The GPU backend, or `None` (with a note) when this machine has no adapter; under
 /// `CI=true` a missing adapter fails the test instead, so CI never passes by skipping.
-pub fn gpu_or_skip() -> Option<clothsort::backend::Backend> {
-    use clothsort::backend::{Backend, BackendChoice};
+pub fn gpu_or_skip() -> Option<clothsort::features::Backend> {
+    use clothsort::features::{Backend, BackendChoice};
     // A missing adapter fails unless CLOTHSORT_SKIP_GPU_TESTS=1 (engine_for_tests).
     clothsort::gpu::engine_for_tests()?;
     Some(Backend::open(BackendChoice::Gpu).expect("the adapter just found opens"))
@@ -45,7 +45,7 @@ pub fn synth_frames(
     dir: &Path,
     p: &clothsort::synth::SynthParams,
 ) -> (PathBuf, Vec<clothsort::dataset::FrameRecord>) {
-    use clothsort::backend::Backend;
+    use clothsort::features::Backend;
     let data = dir.join("data");
     std::fs::create_dir_all(&data).unwrap();
     let s = clothsort::synth::synthesize(&p.clone().check().unwrap(), &data, false).unwrap();

@@ -10,10 +10,10 @@
 //! frame's on every backend. Either way each frame's `FrameFeatures::backend` says which one
 //! computed it.
 
+use super::FrameFeatures;
 use crate::error::{Error, Result};
 use crate::gpu::GpuEngine;
 use crate::params::CheckedParams;
-use crate::pipeline::FrameFeatures;
 use kernels_ref::grid::Grid;
 use std::sync::Arc;
 
@@ -92,7 +92,7 @@ impl Backend {
         self.engine.as_deref()
     }
 
-    /// Runs every per-frame stage on this backend (see [`crate::pipeline::extract_features`]).
+    /// Runs every per-frame stage on this backend (see [`super::cpu::extract_features`]).
     pub fn extract_features(
         &self,
         depth: &Grid<f32>,
@@ -102,14 +102,14 @@ impl Backend {
     ) -> Result<FrameFeatures> {
         on_pool_thread(|| {
             let Some(engine) = self.engine.as_deref() else {
-                return crate::pipeline::extract_features(depth, labels, params, keep_maps);
+                return super::cpu::extract_features(depth, labels, params, keep_maps);
             };
-            match crate::gpu::extract_features(engine, depth, labels, params, keep_maps) {
+            match super::gpu::extract_features(engine, depth, labels, params, keep_maps) {
                 Err(Error::Limits { reason } | Error::Device { reason })
                     if self.choice == BackendChoice::Auto =>
                 {
                     eprintln!("note: frame runs on the CPU: {reason}");
-                    crate::pipeline::extract_features(depth, labels, params, keep_maps)
+                    super::cpu::extract_features(depth, labels, params, keep_maps)
                 }
                 other => other,
             }

@@ -1,5 +1,5 @@
-//! The per-frame pipeline on the GPU engine: the stages of [`crate::pipeline`] with the
-//! frame's maps kept on the device from the height map to the BSP patches.
+//! The GPU executor: the stages of [`super::STAGES`] on the engine, with the frame's maps kept
+//! on the device from the height map to the BSP patches.
 //!
 //! What comes back to the host, and why: the raw heights (the garment mask needs connected
 //! components and a nearest-pixel fill, which stay on the CPU), the spline projections (the
@@ -8,23 +8,21 @@
 //! nearest-contour indices for TSD, and the features. The RANSAC table plane and the TSD
 //! histogram run on the CPU.
 
-use super::buffers::DeviceBuffer;
-use super::engine::GpuEngine;
-use super::host::to_words;
-use super::lbp::lbp_features_from_counts;
-use super::majority_filter::si_histogram_from_counts;
+use super::stages::{Stage, StageTimer};
+use super::window::{check_frame, fit_margin, fit_window, median_garment_depth, WindowMaps};
+use super::{Blocks, FrameFeatures, Maps};
 use crate::error::{Error, Result};
-use crate::params::CheckedParams;
-use crate::pipeline::{
-    check_frame, fit_margin, fit_window, median_garment_depth, Blocks, FrameFeatures, Maps, Timer,
-    WindowMaps,
+use crate::gpu::{
+    lbp_features_from_counts, si_histogram_from_counts, to_words, DeviceBuffer, GpuEngine,
+    ReadBack, Recording, SurfaceBuffers,
 };
+use crate::params::CheckedParams;
 use kernels_ref::bspline_surface::{SurfaceMaps, SurfaceParams};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map_from_plane, table_plane};
 use kernels_ref::tsd::tsd_histogram;
 
-/// Runs every per-frame stage of [`crate::pipeline::extract_features`] on `engine`; the
+/// Runs every stage of [`super::cpu::extract_features`] on `engine`; the
 /// features agree with the CPU's within the conformance tolerances (tests/gpu_features.rs).
 /// Frames whose maps exceed the adapter's bindings fail with [`Error::Limits`].
 pub fn extract_features(
@@ -36,7 +34,7 @@ pub fn extract_features(
 ) -> Result<FrameFeatures> {
     check_frame(depth, labels)?;
     let (w, h) = (depth.width(), depth.height());
-    let mut t = Timer::new();
+    let mut t = StageTimer::new();
     let camera = p.camera_for(w, h);
     let cam = camera.intrinsics;
     let no_height = |e: kernels_ref::height_map::HeightMapError| Error::input(e.to_string());
@@ -49,7 +47,7 @@ pub fn extract_features(
     let raw = Grid::from_vec(w, h, rec.finish()?.f32(raw_read));
     let hm = height_map_from_plane(depth, labels, plane, raw, &p.height).map_err(no_height)?;
     let pixel_mm = p.pixel_mm.unwrap_or_else(|| median_garment_depth(depth, &hm.garment) / cam.fx);
-    t.lap("height_map");
+    t.lap(Stage::HeightMap);
 
     // The garment's fit window, as on the CPU.
     let (x0, y0, cw, ch) = fit_window(&hm.garment, fit_margin(p));
@@ -69,7 +67,7 @@ pub fn extract_features(
             p.surface.control_spacing_px
         ))
     })?;
-    t.lap("bspline_surface");
+    t.lap(Stage::BsplineSurface);
 
     // Shape index to LBP, and the contour pixels, in one submission.
     let mut rec = engine.record("dense stages");
@@ -103,7 +101,13 @@ pub fn extract_features(
     let finddd = finddd_reads.map_or_else(Vec::new, |r| r.descriptors(&back, &p.finddd));
     let z = Grid::from_vec(cw, ch, back.f32(reads[2]));
     let maps = map_reads.map(|m| m.take(&back, cw, ch));
-    t.lap("shape_index_to_lbp");
+    t.lap_together(&[
+        Stage::Curvature,
+        Stage::ShapeIndex,
+        Stage::MajorityFilter,
+        Stage::Lbp,
+        Stage::Finddd,
+    ]);
 
     // k2 of each coarser fit, on the ridge candidates; a level too coarse for the window
     // contributes nothing, as on the CPU.
@@ -117,15 +121,15 @@ pub fn extract_features(
         rec.submit()?;
         levels.push(k.k2);
     }
-    t.lap("ridge_levels");
+    t.lap(Stage::RidgeLevels);
     let mut rec = engine.record("ridges");
     let level_refs: Vec<&DeviceBuffer> = levels.iter().collect();
     let strong = engine.record_strong_ridges(&mut rec, &level_refs, &candidates, n, &p.ridges)?;
     let ridges = engine.thin_device(rec, &strong, cw, ch, true)?;
     drop(levels);
-    t.lap("ridges");
+    t.lap(Stage::Ridges);
     let contours = engine.thin_device(engine.record("contours"), &contour_pixels, cw, ch, true)?;
-    t.lap("contours");
+    t.lap(Stage::Contours);
 
     // The nearest contour pixel of every ridge pixel, on the thinned masks the device kept.
     let (ridge_map, contour_map) = (ridges.mask, contours.mask);
@@ -143,12 +147,12 @@ pub fn extract_features(
     let nearest = Grid::from_vec(cw, ch, rec.finish()?.u32(nearest_read));
     let tsd = tsd_histogram(&ridge_map, &nearest, &z, &p.tsd);
     drop(nearest);
-    t.lap("tsd");
+    t.lap(Stage::Tsd);
 
     let usable = Grid::from_fn(cw, ch, |x, y| has_data_mask[(x, y)] && garment_mask[(x, y)]);
     let usable = engine.upload(&to_words(usable.data()))?;
     let bsp = engine.bsp_descriptors_on_device(&height, &usable, cw, ch, &ridge_map, &p.bsp)?;
-    t.lap("bsp");
+    t.lap(Stage::Bsp);
 
     let maps = maps.map(|m| m.uncropped(x0, y0, w, h, &ridge_map, &contour_map));
     Ok(FrameFeatures {
@@ -165,7 +169,7 @@ pub fn extract_features(
         contour_pixels: contour_map.count(),
         tsd_pairs: tsd.kept,
         backend: "gpu",
-        timings_ms: t.log,
+        timings_ms: t.finish(),
         maps,
     })
 }
@@ -186,8 +190,8 @@ struct DenseMaps {
 
 impl MapReads {
     fn record(
-        rec: &mut super::buffers::Recording<'_>,
-        s: &super::bspline_surface::SurfaceBuffers,
+        rec: &mut Recording<'_>,
+        s: &SurfaceBuffers,
         shape_index: &DeviceBuffer,
         classes: &DeviceBuffer,
     ) -> Result<MapReads> {
@@ -198,7 +202,7 @@ impl MapReads {
         Ok(MapReads { surface, shape_index: rec.read(shape_index)?, classes: rec.read(classes)? })
     }
 
-    fn take(self, back: &super::buffers::ReadBack, w: usize, h: usize) -> DenseMaps {
+    fn take(self, back: &ReadBack, w: usize, h: usize) -> DenseMaps {
         let grid = |k: usize| Grid::from_vec(w, h, back.f32(k));
         let [z, zx, zy, zxx, zxy, zyy] = self.surface.map(grid);
         let classes = back.u32(self.classes).into_iter().map(|c| c as u8).collect();

@@ -1,0 +1,94 @@
+//! A frame's features: the stage list ([`STAGES`], with the names of `timings_ms`), what a
+//! frame gives ([`FrameFeatures`]), and two executors of the one list: [`cpu`] on the
+//! `kernels_ref` stages and [`gpu`] on the engine, picked per frame by a [`Backend`].
+//!
+//! depth -> height map -> B-spline surface -> curvatures -> shape index -> majority filter ->
+//! LBP (-> FINDDD) -> ridge levels -> ridges -> contours -> TSD -> BSP.
+
+mod backend;
+pub mod cpu;
+pub mod gpu;
+mod stages;
+mod window;
+
+pub use backend::{on_pool_thread, Backend, BackendChoice};
+pub use cpu::{dense_features, extract_features, topology_features, DenseFeatures};
+pub(crate) use stages::Timer;
+pub use stages::{Stage, STAGES};
+
+use crate::camera::UsedCamera;
+use crate::error::Result;
+use crate::io::{read_depth, read_mask, DepthReadOptions};
+use crate::params::CheckedParams;
+use kernels_ref::bspline_surface::SurfaceMaps;
+use kernels_ref::finddd::FINDDD_DIMS;
+use kernels_ref::grid::{Grid, Mask};
+use kernels_ref::height_map::HeightMap;
+
+/// Smallest frame side the pipeline accepts: a B-spline fit and a 3-level pyramid need room.
+pub const MIN_SIDE: usize = 16;
+
+/// The global feature blocks of one frame (the BSP descriptors are local and kept apart).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Blocks {
+    pub si: Vec<f32>,
+    pub lbp: Vec<f32>,
+    pub tsd: Vec<f32>,
+}
+
+/// What one frame gives, plus the intermediate maps when asked for.
+#[derive(Clone, Debug)]
+pub struct FrameFeatures {
+    pub width: usize,
+    pub height: usize,
+    /// The intrinsics the frame was computed with, and where they came from.
+    pub camera: UsedCamera,
+    pub pixel_mm: f64,
+    pub heights: HeightMap,
+    pub blocks: Blocks,
+    /// BSP descriptors, 25 values each.
+    pub bsp: Vec<[f32; 25]>,
+    /// FINDDD descriptors of the baseline, [`FINDDD_DIMS`] values each.
+    pub finddd: Vec<[f32; FINDDD_DIMS]>,
+    /// Whether the FINDDD stage ran ([`CheckedParams::computes_finddd`]); when not,
+    /// `finddd` is empty.
+    pub finddd_computed: bool,
+    pub ridge_pixels: usize,
+    pub contour_pixels: usize,
+    pub tsd_pairs: usize,
+    /// Where the stages ran: "cpu" or "gpu".
+    pub backend: &'static str,
+    /// (stage, milliseconds): every stage of [`STAGES`], in order, on both backends. Stages
+    /// the GPU runs in one submission share its time: the first has it, the others read 0.
+    pub timings_ms: Vec<(&'static str, f64)>,
+    pub maps: Option<Maps>,
+}
+
+/// Intermediate maps, for `--maps` and the visualisations.
+#[derive(Clone, Debug)]
+pub struct Maps {
+    pub surface: SurfaceMaps,
+    pub shape_index: Grid<f32>,
+    /// Majority-filtered classes, 0 = none.
+    pub classes: Grid<u8>,
+    pub ridges: Mask,
+    pub contours: Mask,
+}
+
+/// Reads a depth file (and its mask) and runs every stage on it on `backend`; errors name the
+/// file.
+pub fn features_of_files(
+    backend: &Backend,
+    depth: &std::path::Path,
+    mask: Option<&std::path::Path>,
+    read: &DepthReadOptions,
+    params: &CheckedParams,
+    keep_maps: bool,
+) -> Result<FrameFeatures> {
+    let z = read_depth(depth, read)?;
+    let labels = match mask {
+        Some(m) => Some(read_mask(m, z.width(), z.height(), read.max_pixels)?),
+        None => None,
+    };
+    backend.extract_features(&z, labels.as_ref(), params, keep_maps).map_err(|e| e.in_file(depth))
+}
