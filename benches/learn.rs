@@ -64,9 +64,7 @@ fn classify_frame(c: &mut Criterion) {
         g.bench_function(format!("one_frame_640x480/{name}"), |b| {
             b.iter(|| {
                 let mask = f.mask.as_deref();
-                black_box(
-                    recogniser.classify_file(&params, &f.depth, mask, &read, &f.depth).unwrap(),
-                )
+                black_box(recogniser.classify_file(&params, &f.depth, mask, &read).unwrap())
             })
         });
     }

@@ -13,11 +13,10 @@ use crate::classifier::{argmax, Classifier};
 use crate::dataset::FrameRecord;
 use crate::encoding::{BofNorm, CheckedLlcParams};
 use crate::error::Result;
-use crate::features::features_of_files;
-use crate::features::Backend;
+use crate::features::{features_of, Backend};
 use crate::fusion::BspEncoding;
 use crate::gpu::{GpuCodebook, GpuEngine, GpuSupportVectors, GPU_MAX_NEIGHBOURS};
-use crate::io::DepthReadOptions;
+use crate::io::{DepthReadOptions, Source};
 use crate::model::Model;
 use crate::params::CheckedParams;
 use serde::Serialize;
@@ -92,19 +91,30 @@ impl DeviceSvm {
 }
 
 impl Recogniser {
-    /// Runs every stage and the model on one depth file (and its mask) on this backend: the
-    /// one function behind `classify` and `serve`'s `/v1/classify`. The result names the
-    /// frame `shown_as`, so that a server can name an upload as its client did.
+    /// Runs every stage and the model on one depth file (and its mask) on this backend.
     pub fn classify_file(
         &self,
         params: &CheckedParams,
         depth: &Path,
         mask: Option<&Path>,
         read: &DepthReadOptions,
-        shown_as: &Path,
+    ) -> Result<Classification> {
+        let mask = mask.map(Source::File);
+        self.classify_depth(params, &Source::File(depth), mask.as_ref(), read)
+    }
+
+    /// [`Recogniser::classify_file`] of files or of their bytes: the one function behind
+    /// `classify` and `serve`'s `/v1/classify`, which decodes uploads in memory. The result
+    /// names the frame as `depth` does.
+    pub fn classify_depth(
+        &self,
+        params: &CheckedParams,
+        depth: &Source<'_>,
+        mask: Option<&Source<'_>>,
+        read: &DepthReadOptions,
     ) -> Result<Classification> {
         let start = Instant::now();
-        let f = features_of_files(&self.backend, depth, mask, read, params, false)?;
+        let f = features_of(&self.backend, depth, mask, read, params, false)?;
         let features_ms = start.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
         let (category, scores) = self.classify(&FrameRecord::from_features(&f, "", ""))?;
@@ -118,7 +128,7 @@ impl Recogniser {
         timings.insert("total".into(), (start.elapsed().as_secs_f64() * 1e3).into());
         let on_gpu = f.backend == "gpu";
         Ok(Classification {
-            depth: shown_as.to_path_buf(),
+            depth: depth.name().to_path_buf(),
             category,
             scores,
             backend: f.backend,

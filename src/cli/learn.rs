@@ -347,7 +347,7 @@ pub fn classify_command(c: &ClassifyArgs) -> Result<()> {
     let mut cameras = CameraTally::default();
     let result = a.depth.iter().enumerate().try_for_each(|(i, depth)| {
         let mask = a.mask.get(i).map(PathBuf::as_path);
-        let c = recogniser.classify_file(&params, depth, mask, &read, depth)?;
+        let c = recogniser.classify_file(&params, depth, mask, &read)?;
         println!("{}", serde_json::to_string(&c).expect("JSON serialises"));
         cameras.add(&c.camera, c.width, c.height);
         if let Some(note) = footprint.and_then(|f| footprint_note(&f, depth, &c)) {

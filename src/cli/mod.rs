@@ -312,7 +312,7 @@ fn demo(a: &DemoArgs) -> Result<()> {
         let path = write_ctu_frame(scratch.path(), name)?;
         let f = features_of_files(&backend, &path, None, &read, &params, true)?;
         write_maps(&f, &a.out.join(name))?;
-        let c = recogniser.classify_file(&params, &path, None, &read, &path)?;
+        let c = recogniser.classify_file(&params, &path, None, &read)?;
         println!(
             "{name:<10} {what:<17} {:>8} {:>7} {:>6.0}  {:<8} {}",
             f.heights.garment.count(),

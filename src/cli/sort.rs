@@ -4,9 +4,10 @@ use super::{FrameArgs, LensArgs};
 use crate::camera::{CameraSensor, CameraTally, SceneCamera};
 use crate::error::{Error, Result};
 use crate::features::{Backend, BackendChoice};
+use crate::io::Source;
 use crate::model::Model;
 use crate::recogniser::Recogniser;
-use crate::sorting::{scene_json, sort_scene_file, SceneResult, SortParams};
+use crate::sorting::{scene_json, sort_scene_depth, SceneResult, SortParams};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -120,9 +121,10 @@ pub fn sort_scene_command(a: &SortSceneArgs) -> Result<()> {
     let recogniser = Recogniser::new(Model::load(&a.model)?, Backend::open(a.frame.backend)?)?;
     let read = a.frame.read.read_options();
     let camera = a.camera.scene_camera()?;
-    let mask = a.mask_table.as_deref();
+    let mask = a.mask_table.as_deref().map(Source::File);
+    let depth_file = Source::File(&a.depth);
     let (depth, result) =
-        sort_scene_file(&recogniser, &sort, &camera, &a.depth, mask, &read, &a.depth)?;
+        sort_scene_depth(&recogniser, &sort, &camera, &depth_file, mask.as_ref(), &read)?;
     let (w, h) = (depth.width(), depth.height());
     let mut cameras = CameraTally::default();
     cameras.add(&camera.resolve(w, h, recogniser.model().feature_params.camera)?, w, h);

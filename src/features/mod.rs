@@ -18,12 +18,13 @@ pub use stages::{Stage, STAGES};
 
 use crate::camera::UsedCamera;
 use crate::error::Result;
-use crate::io::{read_depth, read_mask, DepthReadOptions};
+use crate::io::{read_depth_from, read_mask_from, DepthReadOptions, Source};
 use crate::params::CheckedParams;
 use kernels_ref::bspline_surface::SurfaceMaps;
 use kernels_ref::finddd::FINDDD_DIMS;
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::HeightMap;
+use std::path::Path;
 
 /// Smallest frame side the pipeline accepts: a B-spline fit and a 3-level pyramid need room.
 pub const MIN_SIDE: usize = 16;
@@ -79,16 +80,31 @@ pub struct Maps {
 /// file.
 pub fn features_of_files(
     backend: &Backend,
-    depth: &std::path::Path,
-    mask: Option<&std::path::Path>,
+    depth: &Path,
+    mask: Option<&Path>,
     read: &DepthReadOptions,
     params: &CheckedParams,
     keep_maps: bool,
 ) -> Result<FrameFeatures> {
-    let z = read_depth(depth, read)?;
+    let mask = mask.map(Source::File);
+    features_of(backend, &Source::File(depth), mask.as_ref(), read, params, keep_maps)
+}
+
+/// [`features_of_files`] of files or of their bytes in memory; errors name the depth
+/// source.
+pub fn features_of(
+    backend: &Backend,
+    depth: &Source<'_>,
+    mask: Option<&Source<'_>>,
+    read: &DepthReadOptions,
+    params: &CheckedParams,
+    keep_maps: bool,
+) -> Result<FrameFeatures> {
+    let z = read_depth_from(depth, read)?;
     let labels = match mask {
-        Some(m) => Some(read_mask(m, z.width(), z.height(), read.max_pixels)?),
+        Some(m) => Some(read_mask_from(m, z.width(), z.height(), read.max_pixels)?),
         None => None,
     };
-    backend.extract_features(&z, labels.as_ref(), params, keep_maps).map_err(|e| e.in_file(depth))
+    let features = backend.extract_features(&z, labels.as_ref(), params, keep_maps);
+    features.map_err(|e| e.in_file(depth.name()))
 }

@@ -1,12 +1,11 @@
 //! Depth-map reading: PNG, TIFF, NPY and PFM into millimetres with NaN for invalid pixels.
 
 use super::png_in::{self, color_name, read_up_to, GrayPixels, PNG_SIGNATURE};
+use super::source::Source;
 use super::{check_dimensions, npy, pfm};
 use crate::error::{Error, Result};
 use image::ColorType;
 use kernels_ref::grid::Grid;
-use std::fs::File;
-use std::io::BufReader;
 use std::path::Path;
 
 /// The pixel limit used when the caller sets none (8000 x 8000).
@@ -105,13 +104,20 @@ pub(crate) enum RawDepth {
 /// # Ok::<(), clothsort::error::Error>(())
 /// ```
 pub fn read_depth(path: &Path, opts: &DepthReadOptions) -> Result<Grid<f32>> {
+    read_depth_from(&Source::File(path), opts)
+}
+
+/// [`read_depth`] of a file or of its bytes in memory (an upload): the same checks and
+/// messages, the bytes' name standing for the path.
+pub fn read_depth_from(source: &Source<'_>, opts: &DepthReadOptions) -> Result<Grid<f32>> {
     check_options(opts)?;
-    let format = detect_format(path)?;
+    let path = source.name();
+    let format = detect_format(source)?;
     let (width, height, raw) = match format {
-        DepthFormat::Png => read_png(path, opts.max_pixels)?,
-        DepthFormat::Tiff => read_tiff(path, opts.max_pixels)?,
-        DepthFormat::Npy => npy::read_npy_raw(path, opts.max_pixels)?,
-        DepthFormat::Pfm => pfm::read_pfm_raw(path, opts.max_pixels)?,
+        DepthFormat::Png => read_png(source, opts.max_pixels)?,
+        DepthFormat::Tiff => read_tiff(source, opts.max_pixels)?,
+        DepthFormat::Npy => npy::read_npy_raw(source, opts.max_pixels)?,
+        DepthFormat::Pfm => pfm::read_pfm_raw(source, opts.max_pixels)?,
     };
     let depth = to_millimetres(raw, opts.depth_scale_mm);
     if !depth.iter().any(|d| !d.is_nan()) {
@@ -134,8 +140,9 @@ fn check_options(opts: &DepthReadOptions) -> Result<()> {
 }
 
 /// Picks the format from the extension and checks it against the magic bytes.
-fn detect_format(path: &Path) -> Result<DepthFormat> {
-    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+fn detect_format(source: &Source<'_>) -> Result<DepthFormat> {
+    let path = source.name();
+    let (mut file, _) = source.open()?;
     let mut head = [0u8; 16];
     let got = read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
     if got == 0 {
@@ -182,8 +189,9 @@ fn to_millimetres(raw: RawDepth, scale: f32) -> Vec<f32> {
 
 type Decoded = (usize, usize, RawDepth);
 
-fn read_png(path: &Path, max_pixels: u64) -> Result<Decoded> {
-    let png = png_in::open_png(path)?;
+fn read_png(source: &Source<'_>, max_pixels: u64) -> Result<Decoded> {
+    let path = source.name();
+    let png = png_in::open_png(source)?;
     let (width, height) = (png.width as usize, png.height as usize);
     check_dimensions(path, u64::from(png.width), u64::from(png.height), max_pixels)?;
     match png.color_type() {
@@ -212,12 +220,13 @@ fn read_png(path: &Path, max_pixels: u64) -> Result<Decoded> {
     }
 }
 
-fn read_tiff(path: &Path, max_pixels: u64) -> Result<Decoded> {
+fn read_tiff(source: &Source<'_>, max_pixels: u64) -> Result<Decoded> {
     use tiff::decoder::{Decoder, DecodingResult};
     use tiff::ColorType as TiffColor;
 
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut decoder = Decoder::new(BufReader::new(file)).map_err(|e| tiff_error(path, e))?;
+    let path = source.name();
+    let (reader, _) = source.open()?;
+    let mut decoder = Decoder::new(reader).map_err(|e| tiff_error(path, e))?;
     let (w, h) = decoder.dimensions().map_err(|e| tiff_error(path, e))?;
     let pixels = check_dimensions(path, u64::from(w), u64::from(h), max_pixels)?;
     match decoder.colortype().map_err(|e| tiff_error(path, e))? {

@@ -2,6 +2,7 @@
 
 use super::check_dimensions;
 use super::png_in::{self, color_name, GrayPixels};
+use super::source::Source;
 use crate::error::{Error, Result};
 use image::ColorType;
 use kernels_ref::grid::Grid;
@@ -34,7 +35,18 @@ pub const MASK_GARMENT: u8 = 2;
 /// # Ok::<(), clothsort::error::Error>(())
 /// ```
 pub fn read_mask(path: &Path, width: usize, height: usize, max_pixels: u64) -> Result<Grid<u8>> {
-    let png = png_in::open_png(path)?;
+    read_mask_from(&Source::File(path), width, height, max_pixels)
+}
+
+/// [`read_mask`] of a file or of its bytes in memory.
+pub fn read_mask_from(
+    source: &Source<'_>,
+    width: usize,
+    height: usize,
+    max_pixels: u64,
+) -> Result<Grid<u8>> {
+    let path = source.name();
+    let png = png_in::open_png(source)?;
     let (w, h) = (png.width as usize, png.height as usize);
     if (w, h) != (width, height) {
         return Err(Error::input(format!(

@@ -12,13 +12,15 @@ mod npy;
 mod pfm;
 mod png_in;
 mod png_out;
+mod source;
 
 pub use atomic::write_atomic;
-pub use depth::{read_depth, DepthFormat, DepthReadOptions, DEFAULT_MAX_PIXELS};
+pub use depth::{read_depth, read_depth_from, DepthFormat, DepthReadOptions, DEFAULT_MAX_PIXELS};
 pub use manifest::{Manifest, ManifestFrame, CAMERA_COLUMNS, MANIFEST_COLUMNS};
-pub use mask::{read_mask, MASK_BACKGROUND, MASK_GARMENT, MASK_TABLE};
+pub use mask::{read_mask, read_mask_from, MASK_BACKGROUND, MASK_GARMENT, MASK_TABLE};
 pub use npy::{read_npy_matrix_f32, write_npy_f32, write_npy_matrix_f32};
 pub use png_out::{write_png_gray16, write_png_gray8, write_png_rgb8};
+pub use source::Source;
 
 use crate::error::{Error, Result};
 use std::path::Path;

@@ -4,11 +4,11 @@ use super::atomic::write_atomic;
 use super::check_dimensions;
 use super::depth::RawDepth;
 use super::png_in::read_up_to;
+use super::source::{Reader, Source};
 use crate::error::{Error, Result};
 use kernels_ref::grid::Grid;
 use npyz::{DType, Deserialize, NpyFile, Order, TypeChar};
-use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// The six bytes every `.npy` file starts with.
@@ -19,18 +19,17 @@ pub(crate) const NPY_MAGIC: &[u8] = b"\x93NUMPY";
 const MAX_HEADER_LEN: u64 = 1 << 20;
 
 /// An opened `.npy` file whose header names a 2-D shape, rewound for `NpyFile`.
-struct Npy2d {
-    reader: BufReader<File>,
+struct Npy2d<'a> {
+    reader: Reader<'a>,
     file_len: u64,
     data_offset: u64,
     /// `(rows, columns)` as the header says.
     shape: [u64; 2],
 }
 
-fn open_2d(path: &Path) -> Result<Npy2d> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut reader = BufReader::new(file);
+fn open_2d<'a>(source: &Source<'a>) -> Result<Npy2d<'a>> {
+    let path = source.name();
+    let (mut reader, file_len) = source.open()?;
     let (data_offset, header_text) = read_header_text(path, &mut reader, file_len)?;
     // npyz multiplies the shape without overflow checks, so vet it before handing over.
     let shape = parse_shape(&header_text)
@@ -48,8 +47,12 @@ fn open_2d(path: &Path) -> Result<Npy2d> {
 /// Reads a 2-D `.npy` array (`shape = (height, width)`) of f32, f64, u16 or i32 in either
 /// byte order. Fortran-order arrays are transposed into row-major order, so the array
 /// numpy shows as `a[y, x]` is read the same way whatever its memory layout.
-pub(crate) fn read_npy_raw(path: &Path, max_pixels: u64) -> Result<(usize, usize, RawDepth)> {
-    let Npy2d { reader, file_len, data_offset, shape: [height, width] } = open_2d(path)?;
+pub(crate) fn read_npy_raw(
+    source: &Source<'_>,
+    max_pixels: u64,
+) -> Result<(usize, usize, RawDepth)> {
+    let path = source.name();
+    let Npy2d { reader, file_len, data_offset, shape: [height, width] } = open_2d(source)?;
     let pixels = check_dimensions(path, width, height, max_pixels)?;
     let npy = NpyFile::new(reader).map_err(|e| npy_error(path, e))?;
     if npy.shape() != [height, width] {
@@ -152,7 +155,7 @@ fn parse_shape(header: &str) -> Option<Vec<u64>> {
 /// Reads `w * h` values stored in `order` into a row-major vector.
 fn read_values<T: Deserialize + Copy>(
     path: &Path,
-    npy: NpyFile<BufReader<File>>,
+    npy: NpyFile<Reader<'_>>,
     order: Order,
     w: usize,
     h: usize,
@@ -187,7 +190,8 @@ fn npy_error(path: &Path, err: std::io::Error) -> Error {
 /// Reads a 2-D float32 `.npy` matrix (as [`write_npy_matrix_f32`] writes it): `(rows, cols,
 /// row-major values)`. Zero rows are fine (a frame without BSP descriptors).
 pub fn read_npy_matrix_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
-    let Npy2d { reader, file_len, data_offset, shape: [rows, cols] } = open_2d(path)?;
+    let Npy2d { reader, file_len, data_offset, shape: [rows, cols] } =
+        open_2d(&Source::File(path))?;
     let need = rows.checked_mul(cols).and_then(|n| n.checked_mul(4));
     if need.is_none_or(|n| n > file_len.saturating_sub(data_offset)) {
         return Err(Error::decoding(path, format!("truncated NPY: a {rows}x{cols} f32 matrix")));

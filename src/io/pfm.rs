@@ -3,9 +3,9 @@
 
 use super::check_dimensions;
 use super::depth::RawDepth;
+use super::source::{Reader, Source};
 use crate::error::{Error, Result};
-use std::fs::File;
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, Read};
 use std::path::Path;
 
 /// The header tokens are short; a longer one means the file is not a PFM.
@@ -20,12 +20,14 @@ pub(crate) fn has_magic(head: &[u8]) -> bool {
 
 /// Reads a grey PFM: `Pf`, `width height`, `scale` (negative = little endian), then rows of
 /// f32 stored bottom to top; returns them top to bottom.
-pub(crate) fn read_pfm_raw(path: &Path, max_pixels: u64) -> Result<(usize, usize, RawDepth)> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut reader = BufReader::new(file);
+pub(crate) fn read_pfm_raw(
+    source: &Source<'_>,
+    max_pixels: u64,
+) -> Result<(usize, usize, RawDepth)> {
+    let path = source.name();
+    let (mut reader, file_len) = source.open()?;
     let mut consumed = 0u64;
-    let mut token = |reader: &mut BufReader<File>, what: &str| -> Result<String> {
+    let mut token = |reader: &mut Reader<'_>, what: &str| -> Result<String> {
         let (text, used) = read_token(reader).map_err(|e| Error::io(path, e))?;
         consumed += used;
         text.ok_or_else(|| {

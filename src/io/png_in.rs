@@ -1,10 +1,10 @@
 //! Grey PNG decoding shared by the depth and mask readers.
 
+use super::source::{Reader, Source};
 use crate::error::{Error, Result};
 use image::codecs::png::PngDecoder;
 use image::{ColorType, ExtendedColorType, ImageDecoder, ImageError};
-use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// The eight bytes every PNG starts with.
@@ -17,13 +17,13 @@ pub(crate) enum GrayPixels {
 }
 
 /// A PNG whose header has been read but whose pixels have not.
-pub(crate) struct OpenPng {
-    decoder: PngDecoder<BufReader<File>>,
+pub(crate) struct OpenPng<'a> {
+    decoder: PngDecoder<Reader<'a>>,
     pub(crate) width: u32,
     pub(crate) height: u32,
 }
 
-impl OpenPng {
+impl OpenPng<'_> {
     /// The colour type the file stores (before any expansion by the decoder).
     pub(crate) fn stored_color(&self) -> ExtendedColorType {
         self.decoder.original_color_type()
@@ -35,11 +35,11 @@ impl OpenPng {
     }
 }
 
-/// Opens `path`, checks the PNG signature and reads the header only, so that callers can
+/// Opens `source`, checks the PNG signature and reads the header only, so that callers can
 /// check the size before any pixel memory is allocated.
-pub(crate) fn open_png(path: &Path) -> Result<OpenPng> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = BufReader::new(file);
+pub(crate) fn open_png<'a>(source: &Source<'a>) -> Result<OpenPng<'a>> {
+    let path = source.name();
+    let (mut reader, _) = source.open()?;
     let mut signature = [0u8; 8];
     let got = read_up_to(&mut reader, &mut signature).map_err(|e| Error::io(path, e))?;
     if got == 0 {
@@ -57,7 +57,7 @@ pub(crate) fn open_png(path: &Path) -> Result<OpenPng> {
 
 /// Decodes the pixels of a grey PNG; any other colour type is [`Error::Unsupported`]
 /// (callers refuse those earlier with a better message).
-pub(crate) fn read_gray(path: &Path, png: OpenPng) -> Result<GrayPixels> {
+pub(crate) fn read_gray(path: &Path, png: OpenPng<'_>) -> Result<GrayPixels> {
     let color = png.decoder.color_type();
     let too_big = || Error::limits(format!("{} does not fit in memory", path.display()));
     let bytes = usize::try_from(png.decoder.total_bytes()).map_err(|_| too_big())?;

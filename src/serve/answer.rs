@@ -5,7 +5,6 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::json;
-use std::path::Path;
 
 /// An error answer of the server. `kind` is [`Error::kind`] for the pipeline's errors, or
 /// one of the server's own: `body` (malformed request), `too_large`, `queue_full`,
@@ -28,17 +27,11 @@ impl ApiError {
         ApiError { status, kind, message: one_line(&message.into()), retry_after_s: None }
     }
 
-    /// A pipeline error on an upload read from `dir`: the message the CLI prints for the
-    /// same file (the temporary folder left out of every path), with the status its kind
-    /// calls for: 400 for bad content or parameters, 413 for a frame over the limits, 503
-    /// for a GPU device fault (the server's, not the client's: retry later or elsewhere),
-    /// 500 for an operating-system failure on the server's own files.
-    pub fn from_pipeline(e: &Error, dir: &Path) -> Self {
-        let prefix = format!("{}{}", dir.display(), std::path::MAIN_SEPARATOR);
-        ApiError::new(status_of(e), e.kind(), e.to_string().replace(&prefix, ""))
-    }
-
-    /// An error that names no uploaded file (a bad query value), with its kind's status.
+    /// A library error (on an upload, named as its client named it; or a bad query value):
+    /// the message the CLI prints for a file of that name, with the status its kind calls
+    /// for: 400 for bad content or parameters, 413 for a frame over the limits, 503 for a
+    /// GPU device fault (the server's, not the client's: retry later or elsewhere), 500 for
+    /// an operating-system failure on the server's side.
     pub fn from_error(e: &Error) -> Self {
         ApiError::new(status_of(e), e.kind(), e.to_string())
     }
@@ -118,7 +111,7 @@ impl IntoResponse for ApiError {
     }
 }
 
-/// The status an error's kind calls for (see [`ApiError::from_pipeline`]).
+/// The status an error's kind calls for (see [`ApiError::from_error`]).
 fn status_of(e: &Error) -> StatusCode {
     match e {
         Error::Decoding { .. }
@@ -139,16 +132,16 @@ fn one_line(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     #[test]
     fn pipeline_errors_name_the_upload_as_the_client_did() {
-        let dir = Path::new("/tmp/clothsort-serve-abc");
-        let e = Error::decoding(&dir.join("junk.png"), "not a PNG file (bad signature)");
-        let a = ApiError::from_pipeline(&e, dir);
+        let e = Error::decoding(Path::new("junk.png"), "not a PNG file (bad signature)");
+        let a = ApiError::from_error(&e);
         assert_eq!(a.message, "cannot decode junk.png: not a PNG file (bad signature)");
         assert_eq!((a.status, a.kind), (StatusCode::BAD_REQUEST, "decoding"));
-        let e = Error::limits(format!("{} is 9x9 pixels", dir.join("depth").display()));
-        let a = ApiError::from_pipeline(&e, dir);
+        let e = Error::limits("depth is 9x9 pixels");
+        let a = ApiError::from_error(&e);
         assert_eq!(
             (a.status, a.message.as_str()),
             (StatusCode::PAYLOAD_TOO_LARGE, "limit exceeded: depth is 9x9 pixels")
@@ -158,7 +151,7 @@ mod tests {
     #[test]
     fn a_device_fault_is_the_servers_503() {
         let e = Error::device("GPU device x lost");
-        let a = ApiError::from_pipeline(&e, Path::new("/tmp/up"));
+        let a = ApiError::from_error(&e);
         assert_eq!((a.status, a.kind), (StatusCode::SERVICE_UNAVAILABLE, "device"));
         assert_eq!(a.message, "GPU device error: GPU device x lost");
     }

@@ -7,14 +7,11 @@ use super::answer::ApiError;
 use super::queue::Outcome;
 use super::upload::Upload;
 use crate::camera::SceneCamera;
-use crate::error::Error;
 use crate::io::DepthReadOptions;
 use crate::params::CheckedParams;
 use crate::recogniser::Recogniser;
-use crate::sorting::{scene_json, sort_scene_file, SortParams};
-use std::path::{Path, PathBuf};
+use crate::sorting::{scene_json, sort_scene_depth, SortParams};
 use std::sync::Arc;
-use tempfile::TempDir;
 
 /// One queued piece of work.
 #[derive(Debug)]
@@ -65,52 +62,22 @@ impl JobContext {
     fn sort_scene(&self, job: SortSceneJob) -> Outcome {
         let read =
             DepthReadOptions { depth_scale_mm: job.depth_scale_mm, max_pixels: self.max_pixels };
-        let (dir, depth, mask) = stage(&job.upload)?;
-        let shown = Path::new(&job.upload.depth.name);
+        let (depth, mask) = job.upload.sources();
         let recogniser = &self.recogniser;
-        sort_scene_file(recogniser, &self.sort, &job.camera, &depth, mask.as_deref(), &read, shown)
-            .map(|(_, result)| scene_json(shown, &result))
-            .map_err(|e| ApiError::from_pipeline(&e, dir.path()))
+        sort_scene_depth(recogniser, &self.sort, &job.camera, &depth, mask.as_ref(), &read)
+            .map(|(_, result)| scene_json(depth.name(), &result))
+            .map_err(|e| ApiError::from_error(&e))
     }
 
-    /// Writes the upload into a fresh temporary folder under the client's names and runs
-    /// `classify`'s own function on it, so answer and errors are the CLI's for that file.
+    /// Runs `classify`'s own function on the upload's bytes, decoded in memory under the
+    /// client's names, so answer and errors are the CLI's for a file of that name.
     fn classify(&self, job: ClassifyJob) -> Outcome {
         let read =
             DepthReadOptions { depth_scale_mm: job.depth_scale_mm, max_pixels: self.max_pixels };
-        let (dir, depth, mask) = stage(&job.upload)?;
-        let shown = Path::new(&job.upload.depth.name);
-        let recogniser = &self.recogniser;
-        recogniser
-            .classify_file(&self.params, &depth, mask.as_deref(), &read, shown)
+        let (depth, mask) = job.upload.sources();
+        self.recogniser
+            .classify_depth(&self.params, &depth, mask.as_ref(), &read)
             .map(|c| serde_json::to_value(c).expect("a classification serialises"))
-            .map_err(|e| ApiError::from_pipeline(&e, dir.path()))
+            .map_err(|e| ApiError::from_error(&e))
     }
-}
-
-/// The upload as files in a fresh temporary folder under the client's names (the readers
-/// sniff formats and name files in errors exactly as for the CLI's own files).
-fn stage(upload: &Upload) -> Result<(TempDir, PathBuf, Option<PathBuf>), ApiError> {
-    let dir = tempfile::Builder::new()
-        .prefix("clothsort-serve-")
-        .tempdir()
-        .map_err(|e| io_failure(&std::env::temp_dir(), e))?;
-    let depth = write(dir.path(), &upload.depth.name, &upload.depth.bytes)?;
-    let mask = match &upload.mask {
-        Some(m) => Some(write(dir.path(), &m.name, &m.bytes)?),
-        None => None,
-    };
-    Ok((dir, depth, mask))
-}
-
-fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<PathBuf, ApiError> {
-    let path = dir.join(name);
-    std::fs::write(&path, bytes).map_err(|e| io_failure(&path, e))?;
-    Ok(path)
-}
-
-/// The server's own files failed it: a 500, not the client's fault.
-fn io_failure(path: &Path, e: std::io::Error) -> ApiError {
-    let e = Error::io(path, e);
-    ApiError::new(axum::http::StatusCode::INTERNAL_SERVER_ERROR, e.kind(), e.to_string())
 }

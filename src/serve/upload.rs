@@ -8,9 +8,11 @@
 //! a file's; a raw body is called `depth`.
 
 use super::answer::ApiError;
+use crate::io::Source;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request};
 use axum::http::{header, StatusCode};
+use std::path::Path;
 
 /// One uploaded file.
 #[derive(Debug, Clone)]
@@ -25,6 +27,20 @@ pub struct UploadPart {
 pub struct Upload {
     pub depth: UploadPart,
     pub mask: Option<UploadPart>,
+}
+
+impl UploadPart {
+    /// The bytes as a reader's source, under the client's name.
+    pub fn source(&self) -> Source<'_> {
+        Source::Bytes { name: Path::new(&self.name), bytes: &self.bytes }
+    }
+}
+
+impl Upload {
+    /// The depth and mask bytes as the readers' sources, under the client's names.
+    pub fn sources(&self) -> (Source<'_>, Option<Source<'_>>) {
+        (self.depth.source(), self.mask.as_ref().map(UploadPart::source))
+    }
 }
 
 /// The client's file name when it is a plain one (at most 128 of `A-Z a-z 0-9 . _ - +`, not

@@ -5,22 +5,22 @@
 //! relies on it.
 
 use super::jobs::JobContext;
-use crate::bundled::{write_ctu_frame, CTU_FRAMES};
+use crate::bundled::CTU_FRAMES;
 use crate::dataset::FrameRecord;
 use crate::error::{Error, Result};
-use crate::features::features_of_files;
-use crate::features::Backend;
+use crate::features::{features_of, Backend};
 use crate::gpu_check::{compare_frames, disagreement};
-use crate::io::DepthReadOptions;
+use crate::io::{DepthReadOptions, Source};
 use serde_json::{json, Value};
+use std::path::Path;
 use std::time::Instant;
 
 /// Runs the warm-up frame; with `check_gpu` on a GPU backend, also the comparison, an error
 /// when it fails. What it did, for `/v1/health`'s `warm_up`.
 pub(super) fn warm_up(context: &JobContext, check_gpu: bool) -> Result<Value> {
-    let (name, _, _) = CTU_FRAMES[0];
-    let scratch = tempfile::tempdir().map_err(|e| Error::io(&std::env::temp_dir(), e))?;
-    let path = write_ctu_frame(scratch.path(), name)?;
+    let (name, _, bytes) = CTU_FRAMES[0];
+    let file_name = format!("{name}.png");
+    let frame = Source::Bytes { name: Path::new(&file_name), bytes };
     // The bundled frame, whatever --max-pixels allows clients.
     let read = DepthReadOptions::default();
     let (recogniser, params) = (&context.recogniser, &context.params);
@@ -28,11 +28,11 @@ pub(super) fn warm_up(context: &JobContext, check_gpu: bool) -> Result<Value> {
     let adapter = backend.adapter().filter(|_| check_gpu);
     // What a request does (features, then the model), with the maps kept to compare.
     let start = Instant::now();
-    let features = features_of_files(backend, &path, None, &read, params, adapter.is_some())?;
+    let features = features_of(backend, &frame, None, &read, params, adapter.is_some())?;
     recogniser.classify(&FrameRecord::from_features(&features, "", ""))?;
     let mut done = json!({ "frame": name, "ms": start.elapsed().as_secs_f64() * 1e3 });
     if let Some(adapter) = adapter {
-        let cpu = features_of_files(&Backend::cpu(), &path, None, &read, params, true)?;
+        let cpu = features_of(&Backend::cpu(), &frame, None, &read, params, true)?;
         let checks = compare_frames(&features, &cpu);
         disagreement(adapter, checks.iter().map(|c| (name, c))).map_err(|e| {
             Error::input(format!("--check-gpu: {e}; serve with --backend cpu instead"))

@@ -4,26 +4,26 @@
 use super::scene::{sort_scene, SceneInput, SceneResult, SortParams};
 use crate::camera::SceneCamera;
 use crate::error::Result;
-use crate::io::{read_depth, read_mask, DepthReadOptions};
+use crate::io::{read_depth_from, read_mask_from, DepthReadOptions, Source};
 use crate::recogniser::Recogniser;
 use kernels_ref::grid::Grid;
 use std::path::Path;
 
-/// The sorting perception on one depth file (and an optional table mask). Errors name the
-/// file as `shown_as`. Returns the depth (mm) read, for a picture, and the result.
-pub fn sort_scene_file(
+/// The sorting perception on one depth map (and an optional table mask), from files or from
+/// their bytes: what `sort-scene` and `serve` run. Errors name the depth source. Returns the depth (mm) read, for a picture, and the result.
+pub fn sort_scene_depth(
     recogniser: &Recogniser,
     sort: &SortParams,
     camera: &SceneCamera,
-    depth_path: &Path,
-    mask_table: Option<&Path>,
+    depth_source: &Source<'_>,
+    mask_table: Option<&Source<'_>>,
     read: &DepthReadOptions,
-    shown_as: &Path,
 ) -> Result<(Grid<f32>, SceneResult)> {
-    let depth = read_depth(depth_path, read)?;
+    let shown_as = depth_source.name();
+    let depth = read_depth_from(depth_source, read)?;
     let (w, h) = (depth.width(), depth.height());
     let area = match mask_table {
-        Some(m) => Some(read_mask(m, w, h, read.max_pixels)?.map(|&v| v != 0)),
+        Some(m) => Some(read_mask_from(m, w, h, read.max_pixels)?.map(|&v| v != 0)),
         None => None,
     };
     let mut feature_params = recogniser.model().feature_params.clone();

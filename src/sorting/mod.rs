@@ -19,5 +19,5 @@ pub mod scene;
 pub mod sim;
 pub mod viz;
 
-pub use file::{scene_json, sort_scene_file};
+pub use file::{scene_json, sort_scene_depth};
 pub use scene::{sort_scene, Grasp, SceneInput, SceneResult, SegmentInfo, SortParams};
