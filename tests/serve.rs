@@ -148,6 +148,23 @@ fn same_answer(server: &Value, cli: &Value) {
 }
 
 #[test]
+fn uploads_are_decoded_in_memory_without_a_temporary_folder() {
+    // TMPDIR names a folder that does not exist: any temporary file the server tried to write
+    // for an upload would fail the request with a 500.
+    let server = Server::start_with_env(&[], &[("TMPDIR", "/nonexistent/clothsort-tmp")]);
+    let file = format!("{}.png", REAL[0]);
+    let bytes = std::fs::read(data_dir().join(&file)).unwrap();
+    let form = http::post_form(server.addr, "/v1/classify", &[("depth", &file, &bytes)]);
+    assert_eq!(form.status, 200, "{}", form.text());
+    let cli = cli_classify(&data_dir(), &file, &["--backend", "cpu"]).unwrap();
+    same_answer(&form.json(), &cli);
+    // A bad upload names the client's file, not a server path.
+    let junk = http::post_form(server.addr, "/v1/classify", &[("depth", "junk.png", &b"nope"[..])]);
+    assert_eq!(junk.status, 400);
+    assert_eq!(junk.json()["error"], "cannot decode junk.png: not a PNG file (bad signature)");
+}
+
+#[test]
 fn classify_answers_what_the_cli_prints() {
     let server = Server::start(&["--workers", "2"]);
     let data = data_dir();
