@@ -12,7 +12,7 @@
 
 #[path = "../tests/common/mod.rs"]
 mod common;
-#[path = "../tests/http/mod.rs"]
+#[path = "../tests/serving/http.rs"]
 mod http;
 
 use clothsort::synth::{Sensor, SynthParams};

@@ -2,8 +2,8 @@
 //! answering over HTTP what `classify` prints, refusing what it refuses, shedding load with
 //! 503 and stopping cleanly.
 
-mod common;
-mod http;
+use crate::common;
+use crate::http;
 
 use clothsort::synth::{Sensor, SynthParams};
 use common::*;

@@ -1,6 +1,6 @@
 //! The `clothsort` binary: its JSON, its `--maps` files, its parameters and its errors.
 
-mod common;
+use crate::common;
 
 use common::*;
 use serde_json::Value;

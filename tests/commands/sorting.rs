@@ -1,7 +1,7 @@
 //! The sorting perception end to end on generated piles: `sort_scene`, `sort-scene`,
 //! `sort-sim`.
 
-mod common;
+use crate::common;
 
 use clothsort::features::Backend;
 use clothsort::model::Model;

@@ -1,7 +1,7 @@
 //! The whole pipeline on noise-free analytic surfaces over a flat table at 1000 mm, 1 px = 1 mm:
 //! each shape must get its shape-index class, curvatures, ridges, contours and TSD bin.
 
-mod common;
+use crate::common;
 
 use common::*;
 use kernels_ref::grid::Grid;

@@ -1,6 +1,6 @@
 //! From features to categories: the evaluation protocol, models on disk and `classify`.
 
-mod common;
+use crate::common;
 
 use clothsort::classifier::choice::ClassifierSettings;
 use clothsort::dataset::{read_feature_table, FrameRecord};

@@ -2,7 +2,7 @@
 //! mask) with the default parameters: cloD01158 wrinkled polo, cloD00023 flat trousers,
 //! cloD02321 folded trousers.
 
-mod common;
+use crate::common;
 
 use clothsort::features::Backend;
 use clothsort::features::{features_of_files, FrameFeatures};

@@ -4,7 +4,7 @@
 //! Needs a wgpu adapter (lavapipe); without one the tests fail unless
 //! `CLOTHSORT_SKIP_GPU_TESTS=1` (then they print a note and pass).
 
-mod common;
+use crate::common;
 
 use clothsort::features::{features_of_files, Backend, FrameFeatures, STAGES};
 use clothsort::gpu_check::{compare_frames, l1_distance, DENSE_BLOCK_L1};
