@@ -1,7 +1,10 @@
 //! The crate's error type, split by who is at fault (modelled on the `image` crate).
 //!
 //! Every variant displays as one line that starts with what went wrong and names the file
-//! when there is one, so `main` can print it as is and scripts can grep it.
+//! when there is one, so `main` can print it as is and scripts can grep it. Messages name
+//! settings as `name` in backticks (`depth_scale_mm`, `folds`); each application shows
+//! them its own way ([`Error::message_naming`]): the CLI as flags, the server as query
+//! parameters.
 
 use std::path::{Path, PathBuf};
 
@@ -73,6 +76,23 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
+    /// The message with every setting of `names` (setting, how the caller shows it) written
+    /// the caller's way; other backticked words stay as they are.
+    ///
+    /// ```
+    /// use clothsort::error::Error;
+    /// let e = Error::parameter("`depth_scale_mm` must be positive, got `0`");
+    /// let shown = e.message_naming(&[("depth_scale_mm", "--depth-scale")]);
+    /// assert_eq!(shown, "invalid parameter: --depth-scale must be positive, got `0`");
+    /// ```
+    pub fn message_naming(&self, names: &[(&str, &str)]) -> String {
+        let mut text = self.to_string();
+        for (setting, shown) in names {
+            text = text.replace(&format!("`{setting}`"), shown);
+        }
+        text
+    }
+
     /// The process exit status for this error, by who must act: 2 for a usage problem (bad
     /// parameter), 3 for a GPU device fault (the machine's operator), 1 for everything else
     /// (the input's provider, or the file system).
@@ -179,7 +199,7 @@ mod tests {
 
     #[test]
     fn exit_codes_separate_usage_errors() {
-        assert_eq!(Error::parameter("--scale must be > 0").exit_code(), 2);
+        assert_eq!(Error::parameter("`scale` must be > 0").exit_code(), 2);
         assert_eq!(Error::input("no garment").exit_code(), 1);
         assert_eq!(Error::limits("too big").exit_code(), 1);
         assert_eq!(Error::unsupported(Path::new("a"), "b").exit_code(), 1);

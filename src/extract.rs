@@ -107,7 +107,7 @@ pub fn extract(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs)
         .build()
-        .map_err(|e| Error::parameter(format!("--jobs {}: {e}", opts.jobs)))?;
+        .map_err(|e| Error::parameter(format!("`jobs` {}: {e}", opts.jobs)))?;
     let start = Instant::now();
     type Done = (UsedCamera, usize, usize);
     let results: Vec<std::result::Result<Done, (PathBuf, Error)>> = pool.install(|| {

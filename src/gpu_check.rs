@@ -1,6 +1,6 @@
 //! One frame's GPU features against its CPU features, check by check, with the tolerances of
 //! the conformance tests: what `clothsort check-gpu` reports for an adapter, and what
-//! `tests/gpu_features.rs` asserts on lavapipe.
+//! `tests/frames/gpu_features.rs` asserts on lavapipe.
 //!
 //! Every check is a value that must not exceed its limit: a count of differing pixels, a
 //! fraction, an L1 distance or a worst scaled difference (`|gpu - cpu| / max(|cpu|, floor)`,

@@ -1,12 +1,13 @@
 use clap::Parser;
+use clothsort::cli::flags::SETTING_FLAGS;
 use clothsort::cli::{run, Cli};
 
 fn main() {
     ensure_runtime_dir();
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
-        // One line, no backtrace: the message says what to fix.
-        eprintln!("clothsort: error: {e}");
+        // One line, no backtrace: the message says what to fix, naming flags.
+        eprintln!("clothsort: error: {}", e.message_naming(SETTING_FLAGS));
         std::process::exit(e.exit_code());
     }
 }

@@ -162,7 +162,7 @@ impl ClassifierSettings {
     pub fn check(&self) -> Result<()> {
         self.svm_params(1)?;
         if self.trees == 0 {
-            return Err(Error::parameter("--trees must be at least 1"));
+            return Err(Error::parameter("`trees` must be at least 1"));
         }
         if let Fusion::AverageKernels { width, weights } = &self.fusion {
             svm::check_block_kernel(weights.as_deref(), *width)?;
@@ -171,7 +171,7 @@ impl ClassifierSettings {
             t.check()?;
             if !matches!(self.kind, ClassifierKind::SvmRbf | ClassifierKind::SvmLinear) {
                 return Err(Error::parameter(format!(
-                    "--tune chooses SVM parameters (svm-rbf, svm-linear), not {}'s",
+                    "`tune` chooses SVM parameters (svm-rbf, svm-linear), not {}'s",
                     self.kind.name()
                 )));
             }

@@ -17,6 +17,7 @@ mod adapt;
 mod camera;
 mod check_gpu;
 mod experiments;
+pub mod flags;
 mod learn;
 mod robustness;
 mod serve;

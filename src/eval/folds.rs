@@ -40,7 +40,7 @@ pub fn item_folds(
     for (class, set) in &by_class {
         if set.len() < n_folds {
             return Err(Error::parameter(format!(
-                "--folds {n_folds}: class {class} has only {} items (folds split by item)",
+                "`folds` {n_folds}: class {class} has only {} items (folds split by item)",
                 set.len()
             )));
         }
@@ -78,7 +78,7 @@ pub fn row_folds(labels: &[usize], n_folds: usize, seed: u64) -> Result<Vec<usiz
 
 fn check_folds(n_folds: usize) -> Result<()> {
     if n_folds < 2 {
-        return Err(Error::parameter(format!("--folds {n_folds} must be at least 2")));
+        return Err(Error::parameter(format!("`folds` {n_folds} must be at least 2")));
     }
     Ok(())
 }

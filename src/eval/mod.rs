@@ -158,7 +158,7 @@ pub fn evaluate_table(t: &FeatureTable, s: &EvalSettings, show: bool) -> Result<
 
 fn check_repeats(s: &EvalSettings) -> Result<()> {
     if s.repeats == 0 {
-        return Err(Error::parameter("--repeats must be at least 1"));
+        return Err(Error::parameter("`repeats` must be at least 1"));
     }
     Ok(())
 }

@@ -44,7 +44,7 @@ impl SharedFolds {
     /// Stratified item folds of `frames` for repeats `0..repeats`, seeded as `eval` seeds them.
     pub fn new(frames: &[FrameRecord], folds: usize, repeats: usize, seed: u64) -> Result<Self> {
         if repeats == 0 {
-            return Err(Error::parameter("--repeats must be at least 1"));
+            return Err(Error::parameter("`repeats` must be at least 1"));
         }
         // One row per item, so that an item's frame count does not matter.
         let mut items: BTreeMap<&str, &str> = BTreeMap::new();

@@ -245,7 +245,7 @@ pub fn check_same_folds(results: &[RowResult]) -> Result<()> {
 fn check_settings(s: &ExperimentSettings) -> Result<()> {
     let a = &s.atoms;
     if a.curve.is_empty() {
-        return Err(Error::parameter("--curve-atoms needs at least one size"));
+        return Err(Error::parameter("`curve_atoms` needs at least one size"));
     }
     // LLC codes each descriptor with its `neighbours` nearest atoms: BSP codebooks (the
     // curve's too) need at least that many.
@@ -253,11 +253,11 @@ fn check_settings(s: &ExperimentSettings) -> Result<()> {
     let (bsp_sample, finddd_sample) = (s.codebook.sample, s.codebook.finddd_sample);
     // The curve has BSP and FINDDD codebooks of every size.
     let sizes = a.curve.iter().flat_map(|&k| {
-        [(k, "--codebook-sample", bsp_sample), (k, "--finddd-codebook-sample", finddd_sample)]
+        [(k, "`codebook_sample`", bsp_sample), (k, "`finddd_codebook_sample`", finddd_sample)]
     });
     let sizes = sizes.chain([
-        (a.bsp, "--codebook-sample", bsp_sample),
-        (a.finddd, "--finddd-codebook-sample", finddd_sample),
+        (a.bsp, "`codebook_sample`", bsp_sample),
+        (a.finddd, "`finddd_codebook_sample`", finddd_sample),
     ]);
     for (k, flag, sample) in sizes {
         if k < least || k > sample {

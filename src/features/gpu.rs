@@ -23,7 +23,7 @@ use kernels_ref::height_map::{height_map_from_plane, table_plane};
 use kernels_ref::tsd::tsd_histogram;
 
 /// Runs every stage of [`super::cpu::extract_features`] on `engine`; the
-/// features agree with the CPU's within the conformance tolerances (tests/gpu_features.rs).
+/// features agree with the CPU's within the conformance tolerances (tests/frames/gpu_features.rs).
 /// Frames whose maps exceed the adapter's bindings fail with [`Error::Limits`].
 pub fn extract_features(
     engine: &GpuEngine,

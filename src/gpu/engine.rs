@@ -91,7 +91,7 @@ impl GpuEngine {
             if info.device_type == wgpu::DeviceType::Cpu {
                 return Err(Error::device(format!(
                     "the GPU adapter {} is a software renderer, slower than the CPU backend; \
-                     --backend gpu uses it anyway",
+                     `backend` gpu uses it anyway",
                     info.name
                 )));
             }
@@ -215,7 +215,7 @@ impl GpuEngine {
         if bytes > max {
             return Err(Error::limits(format!(
                 "a GPU buffer of {bytes} bytes exceeds {}'s largest storage binding ({max} \
-                 bytes); use --backend cpu for frames this large",
+                 bytes); use `backend` cpu for frames this large",
                 self.adapter_name
             )));
         }

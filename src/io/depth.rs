@@ -130,11 +130,11 @@ fn check_options(opts: &DepthReadOptions) -> Result<()> {
     let scale = opts.depth_scale_mm;
     if !scale.is_finite() || scale <= 0.0 {
         return Err(Error::parameter(format!(
-            "--depth-scale must be a positive number of mm per unit, got {scale}"
+            "`depth_scale_mm` must be a positive number of mm per unit, got {scale}"
         )));
     }
     if opts.max_pixels == 0 {
-        return Err(Error::parameter("--max-pixels must be at least 1"));
+        return Err(Error::parameter("`max_pixels` must be at least 1"));
     }
     Ok(())
 }
@@ -287,7 +287,7 @@ fn tiff_error(path: &Path, err: tiff::TiffError) -> Error {
         TiffError::IoError(e) => Error::io(path, e),
         TiffError::UnsupportedError(e) => Error::unsupported(path, format!("TIFF feature: {e}")),
         TiffError::LimitsExceeded => {
-            Error::limits(format!("{} needs more memory than --max-pixels allows", path.display()))
+            Error::limits(format!("{} needs more memory than `max_pixels` allows", path.display()))
         }
         other => Error::decoding(path, format!("corrupt TIFF ({other})")),
     }

@@ -41,7 +41,7 @@ pub(crate) fn check_dimensions(
     }
     let too_many = || {
         Error::limits(format!(
-            "{} is {width}x{height} pixels, more than --max-pixels {max_pixels}",
+            "{} is {width}x{height} pixels, more than `max_pixels` {max_pixels}",
             path.display()
         ))
     };

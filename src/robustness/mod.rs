@@ -83,32 +83,32 @@ impl RobustnessSettings {
     /// Checks the settings once, before any work.
     pub fn check(&self) -> Result<()> {
         if self.blocks.is_empty() {
-            return Err(Error::parameter("--blocks-list needs at least one block set"));
+            return Err(Error::parameter("`blocks_list` needs at least one block set"));
         }
         for (i, b) in self.blocks.iter().enumerate() {
             if self.blocks[..i].contains(b) {
-                return Err(Error::parameter(format!("--blocks-list: {} given twice", b.name())));
+                return Err(Error::parameter(format!("`blocks_list`: {} given twice", b.name())));
             }
         }
         for (i, c) in self.conditions.iter().enumerate() {
             if self.conditions[..i].contains(c) {
-                return Err(Error::parameter(format!("--conditions: `{c}` given twice")));
+                return Err(Error::parameter(format!("`conditions`: `{c}` given twice")));
             }
         }
         if self.conditions.len() == 1 {
-            return Err(Error::parameter("--conditions needs at least 2 conditions"));
+            return Err(Error::parameter("`conditions` needs at least 2 conditions"));
         }
         if self.folds < 2 {
-            return Err(Error::parameter(format!("--folds {} must be at least 2", self.folds)));
+            return Err(Error::parameter(format!("`folds` {} must be at least 2", self.folds)));
         }
         if self.repeats == 0 {
-            return Err(Error::parameter("--repeats must be at least 1"));
+            return Err(Error::parameter("`repeats` must be at least 1"));
         }
         let c = &self.codebook;
         let least = c.llc.clone().check()?.neighbours().max(2);
         for (flag, atoms, sample_flag, sample) in [
-            ("--codebook-size", c.atoms, "--codebook-sample", c.sample),
-            ("--finddd-codebook-size", c.finddd_atoms, "--finddd-codebook-sample", c.finddd_sample),
+            ("`codebook_size`", c.atoms, "`codebook_sample`", c.sample),
+            ("`finddd_codebook_size`", c.finddd_atoms, "`finddd_codebook_sample`", c.finddd_sample),
         ] {
             if atoms < least || sample < atoms {
                 return Err(Error::parameter(format!(
@@ -262,7 +262,7 @@ fn chosen_conditions(frames: &[FrameRecord], wanted: &[String]) -> Result<Vec<St
     for c in wanted {
         if !present.contains(c) {
             return Err(Error::parameter(format!(
-                "--conditions: `{c}` is not in the manifest's sensor column ({})",
+                "`conditions`: `{c}` is not in the manifest's sensor column ({})",
                 present.join(", ")
             )));
         }

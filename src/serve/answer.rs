@@ -6,6 +6,11 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::json;
 
+/// How the server names the settings library messages name: by the query parameter or the
+/// `serve` flag that sets them.
+pub const SETTING_NAMES: &[(&str, &str)] =
+    &[("depth_scale_mm", "depth_scale"), ("max_pixels", "--max-pixels"), ("fov_deg", "fov_deg")];
+
 /// An error answer of the server. `kind` is [`Error::kind`] for the pipeline's errors, or
 /// one of the server's own: `body` (malformed request), `too_large`, `queue_full`,
 /// `deadline`, `panic`, `shutting_down`, `not_found`, `method`.
@@ -33,7 +38,7 @@ impl ApiError {
     /// GPU device fault (the server's, not the client's: retry later or elsewhere), 500 for
     /// an operating-system failure on the server's side.
     pub fn from_error(e: &Error) -> Self {
-        ApiError::new(status_of(e), e.kind(), e.to_string())
+        ApiError::new(status_of(e), e.kind(), e.message_naming(SETTING_NAMES))
     }
 
     /// A malformed request: no frame, an unknown multipart field, an unreadable body.

@@ -106,20 +106,20 @@ impl SynthParams {
     pub fn check(self) -> Result<CheckedSynthParams> {
         if self.items_per_class < 2 {
             return Err(Error::parameter(format!(
-                "--items-per-class {} must be at least 2: folds split by item",
+                "`items_per_class` {} must be at least 2: folds split by item",
                 self.items_per_class
             )));
         }
         if self.configs_per_item == 0 {
-            return Err(Error::parameter("--configs-per-item must be at least 1"));
+            return Err(Error::parameter("`configs_per_item` must be at least 1"));
         }
         check_frames(self.width, self.height, &self.categories)?;
         if self.sensors.is_empty() || self.categories.len() < 2 {
             return Err(Error::parameter("need at least one sensor and two categories"));
         }
-        let flag = |key: &str| format!("--{}", key.replace('_', "-"));
+        let setting = |key: &str| format!("`{key}`");
         for c in self.knob_conditions() {
-            c.check(&flag)?;
+            c.check(&setting)?;
         }
         for (i, c) in self.conditions.iter().enumerate() {
             c.check(&|key| format!("condition `{}`: {key}", c.name))?;
@@ -168,7 +168,7 @@ impl SynthParams {
 
 /// The checks single-garment and pile scenes share: frame size and known categories.
 pub(crate) fn check_frames(width: usize, height: usize, categories: &[String]) -> Result<()> {
-    for (name, v) in [("--width", width), ("--height", height)] {
+    for (name, v) in [("`width`", width), ("`height`", height)] {
         if !(64..=MAX_SIDE).contains(&v) {
             return Err(Error::parameter(format!("{name} {v} must be in 64..={MAX_SIDE}")));
         }

@@ -110,7 +110,7 @@ fn a_unit_that_overflows_16_bits_is_refused() {
     assert!((sensor::deepest_reading_mm(900.0) - 1942.02).abs() < 0.01);
     assert_eq!(err(0.03, None), None);
     let e = err(0.029, None).unwrap();
-    assert!(e.contains("--depth-unit-mm 0.029 overflows 16 bits"), "{e}");
+    assert!(e.contains("`depth_unit_mm` 0.029 overflows 16 bits"), "{e}");
     assert!(err(0.03, Some([700.0, 2000.0])).is_some());
 }
 

@@ -91,7 +91,7 @@ impl TuneSettings {
     pub fn check(&self) -> Result<()> {
         if self.folds < 2 {
             return Err(Error::parameter(format!(
-                "--tune-folds {} must be at least 2",
+                "`tune_folds` {} must be at least 2",
                 self.folds
             )));
         }

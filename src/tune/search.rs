@@ -45,7 +45,7 @@ pub fn tune(
         ClassifierKind::SvmLinear => KernelKind::Linear,
         other => {
             return Err(Error::parameter(format!(
-                "--tune chooses SVM parameters (svm-rbf, svm-linear), not {}'s",
+                "`tune` chooses SVM parameters (svm-rbf, svm-linear), not {}'s",
                 other.name()
             )))
         }
@@ -182,7 +182,7 @@ impl<'s> Search<'s> {
         }
         if let Some((c, set)) = items_of.iter().find(|(_, set)| set.len() < k) {
             return Err(Error::parameter(format!(
-                "--tune-folds {k}: class {c} has only {} items in an outer training part \
+                "`tune_folds` {k}: class {c} has only {} items in an outer training part \
                  (inner folds split by item)",
                 set.len()
             )));

@@ -111,7 +111,7 @@ fn the_linear_svm_is_tuned_without_gamma_and_forests_are_refused() {
         assert!(s.c_steps.iter().any(|&e| choice.c == 10.0 * 2f64.powi(e)), "{}", choice.c);
         let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..Default::default() };
         let e = tune(p, &rf, &s, 1).unwrap_err().to_string();
-        assert!(e.contains("--tune") && e.contains("rf"), "{e}");
+        assert!(e.contains("`tune`") && e.contains("rf"), "{e}");
     })
 }
 
@@ -317,7 +317,7 @@ fn a_tuned_model_round_trips_and_applies_its_weights() {
     // Forests are refused at once.
     let rf = ClassifierSettings { kind: ClassifierKind::Rf, ..tuned };
     let e = Model::train(&frames, Default::default(), &blocks, &codebook, &rf, 2).unwrap_err();
-    assert!(e.to_string().contains("--tune"), "{e}");
+    assert!(e.to_string().contains("`tune`"), "{e}");
 }
 
 #[test]
@@ -341,7 +341,7 @@ fn eval_with_tune_reports_a_choice_per_split_on_item_folds() {
     // 4 items per class train each outer split: 3 inner folds fit, 5 do not.
     s.classifier.tune = Some(TuneSettings { folds: 5, ..Default::default() });
     let e = crate::eval::evaluate_frames(&frames, &s, false).unwrap_err().to_string();
-    assert!(e.contains("--tune-folds 5"), "{e}");
+    assert!(e.contains("`tune_folds` 5"), "{e}");
 }
 
 #[test]

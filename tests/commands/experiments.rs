@@ -20,14 +20,10 @@ const BIN: &str = env!("CARGO_BIN_EXE_clothsort");
 /// 3 categories x 5 items x 2 configurations, each rendered by both sensors, at 320x240.
 fn two_sensor_dataset(dir: &Path) -> PathBuf {
     let p = SynthParams {
-        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
         items_per_class: 5,
-        configs_per_item: 2,
-        width: 320,
-        height: 240,
         sensors: vec![Sensor::Stereo, Sensor::Xtion],
         seed: 5,
-        ..SynthParams::default()
+        ..crate::common::tiny_synth_params()
     };
     synthesize(&p.check().unwrap(), &dir.join("data"), false).unwrap().manifest
 }

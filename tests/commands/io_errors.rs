@@ -391,7 +391,7 @@ fn npy_huge_or_truncated_shape() {
         let path = write_file(dir.path(), name, &npy_bytes("<f4", false, shape, &tiny));
         let err = depth_err(&path, &opts());
         assert!(matches!(err, Error::Limits { .. }), "{name}: {err:?}");
-        assert!(one_line(&err, Some(&path)).contains("--max-pixels"));
+        assert!(one_line(&err, Some(&path)).contains("`max_pixels`"));
     }
     // Within the pixel limit, but the data is missing: truncation, checked before allocating.
     let path = write_file(dir.path(), "short.npy", &npy_bytes("<f4", false, "(8000, 8000)", &tiny));
@@ -435,7 +435,7 @@ fn pfm_bad_headers_and_data() {
     let path = write_file(dir.path(), "absurd.pfm", b"Pf\n4000000000 4000000000\n-1.0\n\0\0\0\0");
     let err = depth_err(&path, &opts());
     assert!(matches!(err, Error::Limits { .. }), "{err:?}");
-    assert!(one_line(&err, Some(&path)).contains("--max-pixels"));
+    assert!(one_line(&err, Some(&path)).contains("`max_pixels`"));
 
     let path = write_file(dir.path(), "zero.pfm", b"Pf\n0 7\n-1.0\n");
     let err = depth_err(&path, &opts());
@@ -473,7 +473,7 @@ fn max_pixels_is_checked_for_every_format() {
     for path in [png, npy, pfm, tif] {
         let err = depth_err(&path, &small);
         assert!(matches!(err, Error::Limits { .. }), "{}: {err:?}", path.display());
-        assert!(one_line(&err, Some(&path)).contains("--max-pixels 5"));
+        assert!(one_line(&err, Some(&path)).contains("`max_pixels` 5"));
         read_depth(&path, &opts()).unwrap();
     }
 }

@@ -25,17 +25,10 @@ const SEED: u64 = 1;
 
 /// 3 categories x 3 items x 2 configurations, each rendered by both sensors, at 320x240.
 fn dataset(dir: &Path) -> PathBuf {
-    // Any other generator setting keeps its default.
-    #[allow(clippy::needless_update)]
     let p = SynthParams {
-        categories: vec!["shirt".into(), "jeans".into(), "towel".into()],
-        items_per_class: 3,
-        configs_per_item: 2,
-        width: 320,
-        height: 240,
         sensors: vec![Sensor::Stereo, Sensor::Xtion],
         seed: 4,
-        ..SynthParams::default()
+        ..crate::common::tiny_synth_params()
     };
     synthesize(&p.check().unwrap(), &dir.join("data"), false).unwrap().manifest
 }

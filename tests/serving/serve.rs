@@ -250,7 +250,10 @@ fn corrupt_inputs_answer_400_with_the_cli_message_and_the_server_goes_on() {
         cli_classify(&data_dir(), "cloD01158.png", &["--depth-scale", "0", "--backend", "cpu"])
             .unwrap_err();
     let v = http::post(server.addr, "/v1/classify?depth_scale=0", polo);
-    assert_eq!((v.status, v.json()["error"].as_str().unwrap()), (400, cli.as_str()));
+    // The same message, naming the query parameter where the CLI names its flag.
+    let served = cli.replace("--depth-scale", "depth_scale");
+    assert!(served.starts_with("invalid parameter: depth_scale must be"), "{served}");
+    assert_eq!((v.status, v.json()["error"].as_str().unwrap()), (400, served.as_str()));
     assert_eq!(v.json()["kind"], "parameter");
     for bad in ["depth_scale=abc", "colour=red", "deadline_ms=0"] {
         let r = http::post(server.addr, &format!("/v1/classify?{bad}"), polo);

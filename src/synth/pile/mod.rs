@@ -82,12 +82,12 @@ impl PileParams {
     pub fn check(self) -> Result<CheckedPileParams> {
         if !(1..=MAX_PILE_GARMENTS).contains(&self.garments) {
             return Err(Error::parameter(format!(
-                "--garments {} must be in 1..={MAX_PILE_GARMENTS}",
+                "`garments` {} must be in 1..={MAX_PILE_GARMENTS}",
                 self.garments
             )));
         }
         if self.piles == 0 {
-            return Err(Error::parameter("--piles must be at least 1"));
+            return Err(Error::parameter("`piles` must be at least 1"));
         }
         super::check_frames(self.width, self.height, &self.categories)?;
         if self.sensors.is_empty() || self.categories.is_empty() {
@@ -95,15 +95,15 @@ impl PileParams {
         }
         if self.item_offset.checked_add(self.items_per_class).is_none_or(|end| end > 1_000_000) {
             return Err(Error::parameter(format!(
-                "--item-offset {} + --items-per-class {} must stay below 1000000",
+                "`item_offset` {} + `items_per_class` {} must stay below 1000000",
                 self.item_offset, self.items_per_class
             )));
         }
         let pool = self.categories.len() * self.items_per_class;
         if self.garments > pool {
             return Err(Error::parameter(format!(
-                "--garments {} is more than the {pool} items available ({} categories x \
-                 --items-per-class {})",
+                "`garments` {} is more than the {pool} items available ({} categories x \
+                 `items_per_class` {})",
                 self.garments,
                 self.categories.len(),
                 self.items_per_class

@@ -34,11 +34,11 @@ fn dilate(w: usize, h: usize, r: usize, f: impl Fn(usize, usize) -> bool) -> Mas
 fn bad_parameters_are_one_line_parameter_errors() {
     let good = small(3, 0).get().clone();
     let cases: Vec<(&str, PileParams)> = vec![
-        ("--garments", PileParams { garments: 0, ..good.clone() }),
+        ("`garments`", PileParams { garments: 0, ..good.clone() }),
         ("more than the 9 items", PileParams { garments: 10, ..good.clone() }),
-        ("--garments", PileParams { garments: MAX_PILE_GARMENTS + 1, ..good.clone() }),
-        ("--piles", PileParams { piles: 0, ..good.clone() }),
-        ("--width", PileParams { width: 10, ..good.clone() }),
+        ("`garments`", PileParams { garments: MAX_PILE_GARMENTS + 1, ..good.clone() }),
+        ("`piles`", PileParams { piles: 0, ..good.clone() }),
+        ("`width`", PileParams { width: 10, ..good.clone() }),
         ("socks", PileParams { categories: vec!["socks".into()], ..good.clone() }),
         ("sensor", PileParams { sensors: vec![], ..good.clone() }),
     ];
