@@ -24,6 +24,9 @@ use std::hint::black_box;
 
 #[path = "common/frame.rs"]
 mod frame;
+use clothsort::gpu::{
+    bsp, bspline_surface, contours, height_map, lbp, majority_filter, ridges, shape_index, thinning,
+};
 use frame::{stage_group, synthetic_frame};
 
 fn gpu_vs_cpu(c: &mut Criterion) {
@@ -88,20 +91,25 @@ fn gpu_vs_cpu(c: &mut Criterion) {
         };
         pair(
             "height_map",
-            &mut || drop(black_box(engine.height_above_plane(&depth, &plane, &cam).unwrap())),
+            &mut || {
+                drop(black_box(
+                    height_map::height_above_plane(&engine, &depth, &plane, &cam).unwrap(),
+                ))
+            },
             &mut || drop(black_box(height_above_plane(&depth, &plane, &cam))),
         );
         pair(
             "bspline_surface",
             &mut || {
-                let s = engine.bspline_surface(&hm.height, &hm.has_data, &p.surface, pixel_mm);
+                let s =
+                    bspline_surface::fit(&engine, &hm.height, &hm.has_data, &p.surface, pixel_mm);
                 drop(black_box(s.unwrap()))
             },
             &mut || drop(black_box(fit().maps(pixel_mm))),
         );
         pair(
             "shape_index",
-            &mut || drop(black_box(engine.shape_index(&maps, tol).unwrap())),
+            &mut || drop(black_box(shape_index::run(&engine, &maps, tol).unwrap())),
             &mut || {
                 let (k1, k2) = curvature_maps(&surface, &hm.garment);
                 drop(black_box(shape_index_maps(&k1, &k2, &hm.garment, tol)))
@@ -110,34 +118,37 @@ fn gpu_vs_cpu(c: &mut Criterion) {
         let radius = p.shape_index.majority_radius;
         pair(
             "majority_filter",
-            &mut || drop(black_box(engine.majority_filter(&raw_classes, radius).unwrap())),
+            &mut || drop(black_box(majority_filter::run(&engine, &raw_classes, radius).unwrap())),
             &mut || drop(black_box(filtered_classes(&raw_classes, &p.shape_index))),
         );
         pair(
             "lbp",
-            &mut || drop(black_box(engine.lbp_features(&hm.height, &hm.garment, &p.lbp).unwrap())),
+            &mut || drop(black_box(lbp::run(&engine, &hm.height, &hm.garment, &p.lbp).unwrap())),
             &mut || drop(black_box(lbp_features(&hm.height, &hm.garment, &p.lbp))),
         );
         pair(
             "ridges",
-            &mut || drop(black_box(engine.ridges(&levels, &candidates, &p.ridges).unwrap())),
+            &mut || drop(black_box(ridges::run(&engine, &levels, &candidates, &p.ridges).unwrap())),
             &mut || drop(black_box(ridges(&levels, &candidates, &p.ridges))),
         );
         pair(
             "contours",
             &mut || {
-                let c = engine.contours(&surface.zxx, &surface.zyy, &hm.garment, &p.contours);
+                let c =
+                    contours::run(&engine, &surface.zxx, &surface.zyy, &hm.garment, &p.contours);
                 drop(black_box(c.unwrap()))
             },
             &mut || drop(black_box(contours(&lap, &hm.garment, &p.contours))),
         );
-        pair("thinning", &mut || drop(black_box(engine.thin(&unthinned).unwrap())), &mut || {
-            drop(black_box(thin(&unthinned)))
-        });
+        pair(
+            "thinning",
+            &mut || drop(black_box(thinning::run(&engine, &unthinned).unwrap())),
+            &mut || drop(black_box(thin(&unthinned))),
+        );
         pair(
             "bsp",
             &mut || {
-                let d = engine.bsp_descriptors(&hm.height, &hm.garment, &ridge_map, &p.bsp);
+                let d = bsp::descriptors(&engine, &hm.height, &hm.garment, &ridge_map, &p.bsp);
                 drop(black_box(d.unwrap()))
             },
             &mut || drop(black_box(bsp_descriptors(&hm.height, &hm.garment, &ridge_map, &p.bsp))),

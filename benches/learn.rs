@@ -11,6 +11,7 @@ use clothsort::encoding::{bof_encode, fit_codebook, llc_encode, BofNorm, KMeansP
 use clothsort::features::{Backend, BackendChoice};
 use clothsort::fusion::{BlockSet, CodebookSettings};
 use clothsort::gpu::GpuEngine;
+use clothsort::gpu::{bof, llc, svm_kernel};
 use clothsort::io::{DepthReadOptions, Manifest};
 use clothsort::model::Model;
 use clothsort::params::CheckedParams;
@@ -104,19 +105,19 @@ fn encoding_gpu_vs_cpu(c: &mut Criterion) {
     let training = descriptors(20_000);
     let codebook =
         fit_codebook(&KMeansParams::new(256).seed(1).check().unwrap(), &training, 25).unwrap();
-    let on_device = engine.upload_codebook(&codebook).unwrap();
+    let on_device = llc::upload_codebook(&engine, &codebook).unwrap();
     let llc = LlcParams::new().check().unwrap();
     let frame = descriptors(2000);
     let mut g = c.benchmark_group("encoding");
     g.sample_size(10).measurement_time(Duration::from_secs(3));
     g.bench_function("llc_k256_2000/gpu", |b| {
-        b.iter(|| black_box(engine.llc_encode(&on_device, &llc, &frame).unwrap()))
+        b.iter(|| black_box(llc::encode(&engine, &on_device, &llc, &frame).unwrap()))
     });
     g.bench_function("llc_k256_2000/cpu", |b| {
         b.iter(|| black_box(llc_encode(&llc, &codebook, &frame).unwrap()))
     });
     g.bench_function("bof_k256_2000/gpu", |b| {
-        b.iter(|| black_box(engine.bof_encode(&on_device, &frame, BofNorm::L1).unwrap()))
+        b.iter(|| black_box(bof::encode(&engine, &on_device, &frame, BofNorm::L1).unwrap()))
     });
     g.bench_function("bof_k256_2000/cpu", |b| {
         b.iter(|| black_box(bof_encode(&codebook, &frame, BofNorm::L1).unwrap()))
@@ -127,11 +128,11 @@ fn encoding_gpu_vs_cpu(c: &mut Criterion) {
     let data: Vec<f64> = (0..rows * cols).map(|_| rng.next_f64()).collect();
     let x = Samples::new(rows, cols, data);
     let model = fit(&SvmParams::paper().check().unwrap(), &x, &y, classes).unwrap();
-    let svs = engine.upload_svm_model(&model).unwrap();
+    let svs = svm_kernel::upload_svm_model(&engine, &model).unwrap();
     let query = x.row(0).to_vec();
     let n = model.n_support_vectors();
     g.bench_function(format!("svm_kernel_{n}x539/gpu"), |b| {
-        b.iter(|| black_box(engine.svm_kernel_values(&svs, &query).unwrap()))
+        b.iter(|| black_box(svm_kernel::values(&engine, &svs, &query).unwrap()))
     });
     g.bench_function(format!("svm_decision_{n}x539/cpu"), |b| {
         b.iter(|| black_box(model.decision_values(&query)))

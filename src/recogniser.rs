@@ -15,6 +15,7 @@ use crate::encoding::{BofNorm, CheckedLlcParams};
 use crate::error::Result;
 use crate::features::{features_of, Backend};
 use crate::fusion::BspEncoding;
+use crate::gpu::{bof, llc, svm_kernel};
 use crate::gpu::{GpuCodebook, GpuEngine, GpuSupportVectors, GPU_MAX_NEIGHBOURS};
 use crate::io::{DepthReadOptions, Source};
 use crate::model::Model;
@@ -83,7 +84,12 @@ impl DeviceSvm {
             let vectors: Vec<f64> = (0..svm.n_support_vectors())
                 .flat_map(|s| svm.support_vector(s)[range.clone()].to_vec())
                 .collect();
-            let svs = engine.upload_support_vectors(Kernel::rbf(gamma), range.len(), &vectors)?;
+            let svs = svm_kernel::upload_support_vectors(
+                engine,
+                Kernel::rbf(gamma),
+                range.len(),
+                &vectors,
+            )?;
             blocks.push(Some((range, svs)));
         }
         Ok(DeviceSvm::Blocks(blocks))
@@ -150,12 +156,13 @@ impl Recogniser {
             // trained with more is encoded on the CPU.
             if let Some(cb) = &model.encoder.codebook {
                 if llc.neighbours() <= GPU_MAX_NEIGHBOURS {
-                    codebook = Some(engine.upload_codebook(cb)?);
+                    codebook = Some(llc::upload_codebook(engine, cb)?);
                 }
             }
             match &model.classifier {
                 TrainedClassifier::Svm(svm) => {
-                    support_vectors = Some(DeviceSvm::Whole(engine.upload_svm_model(svm)?));
+                    support_vectors =
+                        Some(DeviceSvm::Whole(svm_kernel::upload_svm_model(engine, svm)?));
                 }
                 TrainedClassifier::BlockSvm(svm) => {
                     support_vectors = Some(DeviceSvm::upload_blocks(engine, svm)?);
@@ -181,8 +188,8 @@ impl Recogniser {
         let x = match (self.backend.engine(), &self.codebook) {
             (Some(engine), Some(codebook)) => {
                 let code = match encoder.encoding {
-                    BspEncoding::Llc => engine.llc_encode(codebook, &self.llc, &frame.bsp)?,
-                    BspEncoding::Bof => engine.bof_encode(codebook, &frame.bsp, BofNorm::L1)?,
+                    BspEncoding::Llc => llc::encode(engine, codebook, &self.llc, &frame.bsp)?,
+                    BspEncoding::Bof => bof::encode(engine, codebook, &frame.bsp, BofNorm::L1)?,
                 };
                 encoder.encode_with_code(frame, Some(&code))?
             }
@@ -211,5 +218,5 @@ impl Recogniser {
 }
 
 fn kernel_values(engine: &GpuEngine, svs: &GpuSupportVectors, x: &[f64]) -> Result<Vec<f64>> {
-    Ok(engine.svm_kernel_values(svs, x)?.into_iter().map(f64::from).collect())
+    Ok(svm_kernel::values(engine, svs, x)?.into_iter().map(f64::from).collect())
 }

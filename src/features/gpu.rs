@@ -13,6 +13,10 @@ use super::window::{check_frame, fit_margin, fit_window, median_garment_depth, W
 use super::{Blocks, FrameFeatures, Maps};
 use crate::error::{Error, Result};
 use crate::gpu::{
+    bsp, bspline_surface, contours, distance_transform, finddd, height_map, lbp, majority_filter,
+    ridges, shape_index, thinning,
+};
+use crate::gpu::{
     lbp_features_from_counts, si_histogram_from_counts, to_words, DeviceBuffer, GpuEngine,
     ReadBack, Recording, SurfaceBuffers,
 };
@@ -41,8 +45,7 @@ pub fn extract_features(
     let plane = table_plane(depth, labels, &cam, &p.height).map_err(no_height)?;
     let depth_on_device = engine.upload(depth.data())?;
     let mut rec = engine.record("height_map");
-    let raw =
-        engine.record_height_above_plane(&mut rec, &depth_on_device, w, h, &plane.plane, &cam)?;
+    let raw = height_map::record(engine, &mut rec, &depth_on_device, w, h, &plane.plane, &cam)?;
     let raw_read = rec.read(&raw)?;
     let raw = Grid::from_vec(w, h, rec.finish()?.f32(raw_read));
     let hm = height_map_from_plane(depth, labels, plane, raw, &p.height).map_err(no_height)?;
@@ -59,7 +62,7 @@ pub fn extract_features(
     let garment = engine.upload(&to_words(garment_mask.data()))?;
     let fit = |spacing: f64| {
         let params = SurfaceParams { control_spacing_px: spacing, ..p.surface.clone() };
-        engine.fit_surface(&height, &has_data, cw, ch, &params, pixel_mm)
+        bspline_surface::fit_on_device(engine, &height, &has_data, cw, ch, &params, pixel_mm)
     };
     let surface = fit(p.surface.control_spacing_px)?.ok_or_else(|| {
         Error::input(format!(
@@ -75,17 +78,17 @@ pub fn extract_features(
     let derivatives = [&s.zx, &s.zy, &s.zxx, &s.zxy, &s.zyy];
     let tolerance = p.shape_index.planar_tolerance;
     let shape =
-        engine.record_shape_index_in(&mut rec, derivatives, Some(&garment), n, tolerance)?;
+        shape_index::record_in(engine, &mut rec, derivatives, Some(&garment), n, tolerance)?;
     let radius = p.shape_index.majority_radius;
-    let classes = engine.record_majority_filter(&mut rec, &shape.classes, cw, ch, radius)?;
-    let si_counts = engine.record_si_histogram(&mut rec, &classes, &garment, n)?;
-    let lbp_counts = engine.record_lbp_counts(&mut rec, &height, &garment, cw, ch, &p.lbp)?;
-    let candidates = engine.record_ridge_candidates(&mut rec, &classes, &garment, n, &p.ridges)?;
+    let classes = majority_filter::record(engine, &mut rec, &shape.classes, cw, ch, radius)?;
+    let si_counts = majority_filter::record_si_histogram(engine, &mut rec, &classes, &garment, n)?;
+    let lbp_counts = lbp::record_counts(engine, &mut rec, &height, &garment, cw, ch, &p.lbp)?;
+    let candidates = ridges::record_candidates(engine, &mut rec, &classes, &garment, n, &p.ridges)?;
     let contour_pixels =
-        engine.record_contour_pixels(&mut rec, &s.zxx, &s.zyy, &garment, cw, ch, &p.contours)?;
+        contours::record_pixels(engine, &mut rec, &s.zxx, &s.zyy, &garment, cw, ch, &p.contours)?;
     let finddd_reads = match p.computes_finddd() {
         true => {
-            let f = engine.record_finddd(&mut rec, &s.zx, &s.zy, &garment, cw, ch, &p.finddd)?;
+            let f = finddd::record(engine, &mut rec, &s.zx, &s.zy, &garment, cw, ch, &p.finddd)?;
             Some(f.read(&mut rec)?)
         }
         false => None,
@@ -117,18 +120,19 @@ pub fn extract_features(
         let Some(coarse) = fit(spacing)? else { continue };
         let mut rec = engine.record("ridge level");
         let derivatives = [&coarse.zx, &coarse.zy, &coarse.zxx, &coarse.zxy, &coarse.zyy];
-        let k = engine.record_shape_index_in(&mut rec, derivatives, Some(&candidates), n, 0.0)?;
+        let k = shape_index::record_in(engine, &mut rec, derivatives, Some(&candidates), n, 0.0)?;
         rec.submit()?;
         levels.push(k.k2);
     }
     t.lap(Stage::RidgeLevels);
     let mut rec = engine.record("ridges");
     let level_refs: Vec<&DeviceBuffer> = levels.iter().collect();
-    let strong = engine.record_strong_ridges(&mut rec, &level_refs, &candidates, n, &p.ridges)?;
-    let ridges = engine.thin_device(rec, &strong, cw, ch, true)?;
+    let strong = ridges::record_strong(engine, &mut rec, &level_refs, &candidates, n, &p.ridges)?;
+    let ridges = thinning::on_device(engine, rec, &strong, cw, ch, true)?;
     drop(levels);
     t.lap(Stage::Ridges);
-    let contours = engine.thin_device(engine.record("contours"), &contour_pixels, cw, ch, true)?;
+    let contours =
+        thinning::on_device(engine, engine.record("contours"), &contour_pixels, cw, ch, true)?;
     t.lap(Stage::Contours);
 
     // The nearest contour pixel of every ridge pixel, on the thinned masks the device kept.
@@ -136,7 +140,8 @@ pub fn extract_features(
     let kept = |m: Option<DeviceBuffer>| m.ok_or_else(|| Error::device("thinning kept no mask"));
     let (ridges_on_device, contours_on_device) = (kept(ridges.device)?, kept(contours.device)?);
     let mut rec = engine.record("distance transform");
-    let nearest = engine.record_nearest_feature_for(
+    let nearest = distance_transform::record_nearest_feature_for(
+        engine,
         &mut rec,
         &contours_on_device,
         &ridges_on_device,
@@ -151,7 +156,7 @@ pub fn extract_features(
 
     let usable = Grid::from_fn(cw, ch, |x, y| has_data_mask[(x, y)] && garment_mask[(x, y)]);
     let usable = engine.upload(&to_words(usable.data()))?;
-    let bsp = engine.bsp_descriptors_on_device(&height, &usable, cw, ch, &ridge_map, &p.bsp)?;
+    let bsp = bsp::descriptors_on_device(engine, &height, &usable, cw, ch, &ridge_map, &p.bsp)?;
     t.lap(Stage::Bsp);
 
     let maps = maps.map(|m| m.uncropped(x0, y0, w, h, &ridge_map, &contour_map));

@@ -172,217 +172,208 @@ fn min_used_pixels(p: &BspParams) -> u32 {
     (bound.ceil() as u32).max(CONTROLS as u32)
 }
 
-impl GpuEngine {
-    /// BSP descriptors of `height` (mm) around the ridge pixels, equal to
-    /// `kernels_ref::bsp::bsp_descriptors` within f32 rounding: same centres, counts and
-    /// descriptors, except weighted windows whose refusal sits on a threshold (pivot ratio
-    /// near 1e-10, where f32 cannot resolve it, or a control on the overshoot bound).
-    ///
-    /// Unlike the CPU twin (which returns an empty result), invalid parameters are an
-    /// [`Error::Parameter`] and masks of another size an [`Error::Input`].
-    pub fn bsp_descriptors(
-        &self,
-        height: &Grid<f32>,
-        usable: &Mask,
-        ridges: &Mask,
-        p: &BspParams,
-    ) -> Result<BspDescriptors> {
-        check_params(p)?;
-        check_shapes(height, usable)?;
-        check_shapes(height, ridges)?;
-        let flags: Vec<u32> = usable.data().iter().map(|&u| u as u32).collect();
-        let (heights, usable) = (self.upload(height.data())?, self.upload(&flags)?);
-        self.bsp_descriptors_on_device(
-            &heights,
-            &usable,
-            height.width(),
-            height.height(),
-            ridges,
-            p,
-        )
-    }
+/// BSP descriptors of `height` (mm) around the ridge pixels, equal to
+/// `kernels_ref::bsp::bsp_descriptors` within f32 rounding: same centres, counts and
+/// descriptors, except weighted windows whose refusal sits on a threshold (pivot ratio
+/// near 1e-10, where f32 cannot resolve it, or a control on the overshoot bound).
+///
+/// Unlike the CPU twin (which returns an empty result), invalid parameters are an
+/// [`Error::Parameter`] and masks of another size an [`Error::Input`].
+pub fn descriptors(
+    engine: &GpuEngine,
+    height: &Grid<f32>,
+    usable: &Mask,
+    ridges: &Mask,
+    p: &BspParams,
+) -> Result<BspDescriptors> {
+    check_params(p)?;
+    check_shapes(height, usable)?;
+    check_shapes(height, ridges)?;
+    let flags: Vec<u32> = usable.data().iter().map(|&u| u as u32).collect();
+    let (heights, usable) = (engine.upload(height.data())?, engine.upload(&flags)?);
+    descriptors_on_device(engine, &heights, &usable, height.width(), height.height(), ridges, p)
+}
 
-    /// [`Self::bsp_descriptors`] of a height map and usable mask already on the device
-    /// (`width * height_px` f32 and u32); centres come from `ridges` on the host. Submits and
-    /// waits.
-    pub(crate) fn bsp_descriptors_on_device(
-        &self,
-        heights: &DeviceBuffer,
-        usable: &DeviceBuffer,
-        width: usize,
-        height_px: usize,
-        ridges: &Mask,
-        p: &BspParams,
-    ) -> Result<BspDescriptors> {
-        check_params(p)?;
-        let all = subsample_centres(ridges, p.stride);
-        let kept: Vec<(u32, u32)> =
-            cap_indices(all.len(), p.max_patches, p.seed).into_iter().map(|k| all[k]).collect();
-        let fits = self.patch_fits_on_device(heights, usable, width, height_px, &kept, p)?;
-        let mut out = BspDescriptors { candidates: all.len(), ..Default::default() };
-        for (centre, fit) in kept.into_iter().zip(fits) {
-            match fit.status {
-                PatchStatus::Complete | PatchStatus::Weighted => {
-                    out.weighted += (fit.status == PatchStatus::Weighted) as usize;
-                    out.descriptors.push(fit.descriptor);
-                    out.centres.push(centre);
-                }
-                _ => out.skipped += 1,
+/// [`descriptors`] of a height map and usable mask already on the device
+/// (`width * height_px` f32 and u32); centres come from `ridges` on the host. Submits and
+/// waits.
+pub(crate) fn descriptors_on_device(
+    engine: &GpuEngine,
+    heights: &DeviceBuffer,
+    usable: &DeviceBuffer,
+    width: usize,
+    height_px: usize,
+    ridges: &Mask,
+    p: &BspParams,
+) -> Result<BspDescriptors> {
+    check_params(p)?;
+    let all = subsample_centres(ridges, p.stride);
+    let kept: Vec<(u32, u32)> =
+        cap_indices(all.len(), p.max_patches, p.seed).into_iter().map(|k| all[k]).collect();
+    let fits = patch_fits_on_device(engine, heights, usable, width, height_px, &kept, p)?;
+    let mut out = BspDescriptors { candidates: all.len(), ..Default::default() };
+    for (centre, fit) in kept.into_iter().zip(fits) {
+        match fit.status {
+            PatchStatus::Complete | PatchStatus::Weighted => {
+                out.weighted += (fit.status == PatchStatus::Weighted) as usize;
+                out.descriptors.push(fit.descriptor);
+                out.centres.push(centre);
             }
+            _ => out.skipped += 1,
         }
-        Ok(out)
     }
+    Ok(out)
+}
 
-    /// The fit of each of `centres` (x, y), skipped ones included, with how close the weighted
-    /// fits came to a refusal threshold.
-    pub fn bsp_patch_fits(
-        &self,
-        height: &Grid<f32>,
-        usable: &Mask,
-        centres: &[(u32, u32)],
-        p: &BspParams,
-    ) -> Result<Vec<PatchFit>> {
-        check_params(p)?;
-        check_shapes(height, usable)?;
-        if centres.is_empty() {
-            return Ok(Vec::new());
-        }
-        let flags: Vec<u32> = usable.data().iter().map(|&u| u as u32).collect();
-        let (heights, usable) = (self.upload(height.data())?, self.upload(&flags)?);
-        self.patch_fits_on_device(&heights, &usable, height.width(), height.height(), centres, p)
+/// The fit of each of `centres` (x, y), skipped ones included, with how close the weighted
+/// fits came to a refusal threshold.
+pub fn patch_fits(
+    engine: &GpuEngine,
+    height: &Grid<f32>,
+    usable: &Mask,
+    centres: &[(u32, u32)],
+    p: &BspParams,
+) -> Result<Vec<PatchFit>> {
+    check_params(p)?;
+    check_shapes(height, usable)?;
+    if centres.is_empty() {
+        return Ok(Vec::new());
     }
+    let flags: Vec<u32> = usable.data().iter().map(|&u| u as u32).collect();
+    let (heights, usable) = (engine.upload(height.data())?, engine.upload(&flags)?);
+    patch_fits_on_device(engine, &heights, &usable, height.width(), height.height(), centres, p)
+}
 
-    /// The fits of `centres` on maps already on the device; submits and waits.
-    fn patch_fits_on_device(
-        &self,
-        heights: &DeviceBuffer,
-        usable: &DeviceBuffer,
-        w: usize,
-        h: usize,
-        centres: &[(u32, u32)],
-        p: &BspParams,
-    ) -> Result<Vec<PatchFit>> {
-        if centres.is_empty() {
-            return Ok(Vec::new());
-        }
-        let mut rec = self.record("bsp");
-        let out = self.record_bsp_patches(&mut rec, heights, usable, w, h, centres, p)?;
-        let mut reads = Vec::with_capacity(out.chunks.len());
-        for chunk in &out.chunks {
-            reads.push([
-                rec.read(&chunk.descriptors)?,
-                rec.read(&chunk.status)?,
-                rec.read(&chunk.margins)?,
-            ]);
-        }
-        let back = rec.finish()?;
-        let mut fits = Vec::with_capacity(centres.len());
-        for (chunk, [d, s, m]) in out.chunks.iter().zip(reads) {
-            debug_assert_eq!(chunk.first, fits.len());
-            let (descriptors, status, margins) = (back.f32(d), back.u32(s), back.f32(m));
-            for (k, &code) in status.iter().enumerate().take(chunk.count) {
-                let mut descriptor = [0.0f32; CONTROLS];
-                descriptor.copy_from_slice(&descriptors[k * CONTROLS..(k + 1) * CONTROLS]);
-                fits.push(PatchFit {
-                    status: PatchStatus::from_code(code)?,
-                    descriptor,
-                    pivot_ratio: margins[2 * k],
-                    overshoot: margins[2 * k + 1],
-                });
-            }
-        }
-        Ok(fits)
+/// The fits of `centres` on maps already on the device; submits and waits.
+fn patch_fits_on_device(
+    engine: &GpuEngine,
+    heights: &DeviceBuffer,
+    usable: &DeviceBuffer,
+    w: usize,
+    h: usize,
+    centres: &[(u32, u32)],
+    p: &BspParams,
+) -> Result<Vec<PatchFit>> {
+    if centres.is_empty() {
+        return Ok(Vec::new());
     }
-
-    /// Records the patch fits of `centres` on a height map (`width * height_px` f32, NaN = no
-    /// value) and usable mask (u32 per pixel) already on the device. Outputs per centre: the
-    /// 25 centred controls, a status code and the two margins (see [`BspPatchChunk`]); a
-    /// centre is kept when its status is 0 or 1, as `bsp_descriptors` keeps its fit.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn record_bsp_patches(
-        &self,
-        rec: &mut Recording<'_>,
-        height: &DeviceBuffer,
-        usable: &DeviceBuffer,
-        width: usize,
-        height_px: usize,
-        centres: &[(u32, u32)],
-        p: &BspParams,
-    ) -> Result<BspPatchBuffers> {
-        check_params(p)?;
-        let pixels = width
-            .checked_mul(height_px)
-            .filter(|&n| n <= u32::MAX as usize)
-            .ok_or_else(|| Error::limits(format!("image {width} x {height_px} is too large")))?;
-        for (name, buffer) in [("height map", height), ("usable mask", usable)] {
-            if buffer.len() < (pixels * 4) as u64 {
-                return Err(Error::device(format!(
-                    "BSP {name} holds {} bytes, expected {width} x {height_px} x 4",
-                    buffer.len()
-                )));
-            }
+    let mut rec = engine.record("bsp");
+    let out = record_patches(engine, &mut rec, heights, usable, w, h, centres, p)?;
+    let mut reads = Vec::with_capacity(out.chunks.len());
+    for chunk in &out.chunks {
+        reads.push([
+            rec.read(&chunk.descriptors)?,
+            rec.read(&chunk.status)?,
+            rec.read(&chunk.margins)?,
+        ]);
+    }
+    let back = rec.finish()?;
+    let mut fits = Vec::with_capacity(centres.len());
+    for (chunk, [d, s, m]) in out.chunks.iter().zip(reads) {
+        debug_assert_eq!(chunk.first, fits.len());
+        let (descriptors, status, margins) = (back.f32(d), back.u32(s), back.f32(m));
+        for (k, &code) in status.iter().enumerate().take(chunk.count) {
+            let mut descriptor = [0.0f32; CONTROLS];
+            descriptor.copy_from_slice(&descriptors[k * CONTROLS..(k + 1) * CONTROLS]);
+            fits.push(PatchFit {
+                status: PatchStatus::from_code(code)?,
+                descriptor,
+                pivot_ratio: margins[2 * k],
+                overshoot: margins[2 * k + 1],
+            });
         }
-        if let Some(&(x, y)) =
-            centres.iter().find(|&&(x, y)| x as usize >= width || y as usize >= height_px)
-        {
-            return Err(Error::input(format!(
-                "BSP centre ({x}, {y}) outside the {width} x {height_px} image"
+    }
+    Ok(fits)
+}
+
+/// Records the patch fits of `centres` on a height map (`width * height_px` f32, NaN = no
+/// value) and usable mask (u32 per pixel) already on the device. Outputs per centre: the
+/// 25 centred controls, a status code and the two margins (see [`BspPatchChunk`]); a
+/// centre is kept when its status is 0 or 1, as `bsp_descriptors` keeps its fit.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record_patches(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    height: &DeviceBuffer,
+    usable: &DeviceBuffer,
+    width: usize,
+    height_px: usize,
+    centres: &[(u32, u32)],
+    p: &BspParams,
+) -> Result<BspPatchBuffers> {
+    check_params(p)?;
+    let pixels = width
+        .checked_mul(height_px)
+        .filter(|&n| n <= u32::MAX as usize)
+        .ok_or_else(|| Error::limits(format!("image {width} x {height_px} is too large")))?;
+    for (name, buffer) in [("height map", height), ("usable mask", usable)] {
+        if buffer.len() < (pixels * 4) as u64 {
+            return Err(Error::device(format!(
+                "BSP {name} holds {} bytes, expected {width} x {height_px} x 4",
+                buffer.len()
             )));
         }
-        let ps = p.patch_size;
-        // No window fits: every centre is Outside and the operator is never read.
-        let fits_image = ps <= width && ps <= height_px;
-        let (weights, axis) = if fits_image && !centres.is_empty() {
-            let op = host_operator(ps)?;
-            (self.upload(&op.weights)?, self.upload(&op.axis)?)
-        } else {
-            (self.zeroed(4 * CONTROLS as u64)?, self.zeroed(4 * (ps * 2 * BASIS) as u64)?)
-        };
-        let pipeline = self.pipeline(&SHADER, "main")?;
-        let per_chunk = (self.max_chunk_pixels / CONTROLS).max(1);
-        let mut chunks = Vec::new();
-        for first in (0..centres.len()).step_by(per_chunk) {
-            let count = per_chunk.min(centres.len() - first);
-            let flat: Vec<u32> =
-                centres[first..first + count].iter().flat_map(|&(x, y)| [x, y]).collect();
-            let chunk = BspPatchChunk {
-                first,
-                count,
-                descriptors: self.storage((count * CONTROLS * 4) as u64)?,
-                status: self.storage((count * 4) as u64)?,
-                margins: self.storage((count * 8) as u64)?,
-                centres: self.upload(&flat)?,
-            };
-            let [groups_x, groups_y, _] = self.linear_dispatch(count, 1);
-            let params = BspShaderParams {
-                width: width as u32,
-                height: height_px as u32,
-                patch_size: ps as u32,
-                patch_count: count as u32,
-                groups_x,
-                min_used: min_used_pixels(p),
-                weighted: (p.incomplete == IncompletePatch::Weighted) as u32,
-                refine_weighted: REFINE_WEIGHTED,
-                refine_complete: REFINE_COMPLETE,
-                min_pivot_ratio: MIN_PIVOT_RATIO as f32,
-                max_overshoot: MAX_CONTROL_OVERSHOOT as f32,
-                zero_bits: 0,
-            };
-            let bindings = [
-                height,
-                usable,
-                &weights,
-                &axis,
-                &chunk.centres,
-                &chunk.descriptors,
-                &chunk.status,
-                &chunk.margins,
-            ];
-            rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
-            chunks.push(chunk);
-        }
-        Ok(BspPatchBuffers { chunks })
     }
+    if let Some(&(x, y)) =
+        centres.iter().find(|&&(x, y)| x as usize >= width || y as usize >= height_px)
+    {
+        return Err(Error::input(format!(
+            "BSP centre ({x}, {y}) outside the {width} x {height_px} image"
+        )));
+    }
+    let ps = p.patch_size;
+    // No window fits: every centre is Outside and the operator is never read.
+    let fits_image = ps <= width && ps <= height_px;
+    let (weights, axis) = if fits_image && !centres.is_empty() {
+        let op = host_operator(ps)?;
+        (engine.upload(&op.weights)?, engine.upload(&op.axis)?)
+    } else {
+        (engine.zeroed(4 * CONTROLS as u64)?, engine.zeroed(4 * (ps * 2 * BASIS) as u64)?)
+    };
+    let pipeline = engine.pipeline(&SHADER, "main")?;
+    let per_chunk = (engine.max_chunk_pixels / CONTROLS).max(1);
+    let mut chunks = Vec::new();
+    for first in (0..centres.len()).step_by(per_chunk) {
+        let count = per_chunk.min(centres.len() - first);
+        let flat: Vec<u32> =
+            centres[first..first + count].iter().flat_map(|&(x, y)| [x, y]).collect();
+        let chunk = BspPatchChunk {
+            first,
+            count,
+            descriptors: engine.storage((count * CONTROLS * 4) as u64)?,
+            status: engine.storage((count * 4) as u64)?,
+            margins: engine.storage((count * 8) as u64)?,
+            centres: engine.upload(&flat)?,
+        };
+        let [groups_x, groups_y, _] = engine.linear_dispatch(count, 1);
+        let params = BspShaderParams {
+            width: width as u32,
+            height: height_px as u32,
+            patch_size: ps as u32,
+            patch_count: count as u32,
+            groups_x,
+            min_used: min_used_pixels(p),
+            weighted: (p.incomplete == IncompletePatch::Weighted) as u32,
+            refine_weighted: REFINE_WEIGHTED,
+            refine_complete: REFINE_COMPLETE,
+            min_pivot_ratio: MIN_PIVOT_RATIO as f32,
+            max_overshoot: MAX_CONTROL_OVERSHOOT as f32,
+            zero_bits: 0,
+        };
+        let bindings = [
+            height,
+            usable,
+            &weights,
+            &axis,
+            &chunk.centres,
+            &chunk.descriptors,
+            &chunk.status,
+            &chunk.margins,
+        ];
+        rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
+        chunks.push(chunk);
+    }
+    Ok(BspPatchBuffers { chunks })
 }
 
 fn check_shapes<T, U>(a: &Grid<T>, b: &Grid<U>) -> Result<()> {

@@ -76,177 +76,174 @@ struct DeviceAxis {
     ranges: DeviceBuffer,
 }
 
-impl GpuEngine {
-    /// The least-squares B-spline surface of `height` (mm) with weight 0 where `has_data` is
-    /// false, and its maps at `pixel_mm` mm per pixel: `BSplineSurface::fit_weighted(height,
-    /// has_data, p)` then `.maps(pixel_mm)`. `None` exactly where the CPU fit is `None` (an
-    /// image too small for the spacing). Values at pixels without data must be finite (they
-    /// seed the re-imputation), as on the CPU.
-    pub fn bspline_surface(
-        &self,
-        height: &Grid<f32>,
-        has_data: &Mask,
-        p: &SurfaceParams,
-        pixel_mm: f64,
-    ) -> Result<Option<SurfaceMaps>> {
-        if !height.same_shape(has_data) {
+/// The least-squares B-spline surface of `height` (mm) with weight 0 where `has_data` is
+/// false, and its maps at `pixel_mm` mm per pixel: `BSplineSurface::fit_weighted(height,
+/// has_data, p)` then `.maps(pixel_mm)`. `None` exactly where the CPU fit is `None` (an
+/// image too small for the spacing). Values at pixels without data must be finite (they
+/// seed the re-imputation), as on the CPU.
+pub fn fit(
+    engine: &GpuEngine,
+    height: &Grid<f32>,
+    has_data: &Mask,
+    p: &SurfaceParams,
+    pixel_mm: f64,
+) -> Result<Option<SurfaceMaps>> {
+    if !height.same_shape(has_data) {
+        return Err(Error::input(format!(
+            "has_data is {}x{} but the height map is {}x{}",
+            has_data.width(),
+            has_data.height(),
+            height.width(),
+            height.height()
+        )));
+    }
+    let (w, h) = (height.width(), height.height());
+    check_params(p, pixel_mm)?;
+    if SeparableSolver::new(w, h, p.control_spacing_px).is_none() {
+        return Ok(None);
+    }
+    let z = engine.upload(height.data())?;
+    let mask = to_words(has_data.data());
+    let mask = engine.upload(&mask)?;
+    let Some(maps) = fit_on_device(engine, &z, &mask, w, h, p, pixel_mm)? else {
+        return Ok(None);
+    };
+    let mut rec = engine.record("bspline_surface maps");
+    let reads = [&maps.z, &maps.zx, &maps.zy, &maps.zxx, &maps.zxy, &maps.zyy]
+        .map(|buffer| rec.read(buffer));
+    let back = rec.finish()?;
+    let [z, zx, zy, zxx, zxy, zyy] = reads;
+    let grid = |k: Result<usize>| -> Result<Grid<f32>> { Ok(Grid::from_vec(w, h, back.f32(k?))) };
+    Ok(Some(SurfaceMaps {
+        z: grid(z)?,
+        zx: grid(zx)?,
+        zy: grid(zy)?,
+        zxx: grid(zxx)?,
+        zxy: grid(zxy)?,
+        zyy: grid(zyy)?,
+    }))
+}
+
+/// Fits the surface to a height map on the device (`width * height_px` f32, mm) with
+/// `has_data` (one u32 per pixel, 0 = no data) and evaluates its six maps on the device.
+///
+/// Comes back to the host mid-way, so it takes no recording: it submits and waits
+/// `1 + fill_iterations` times (each time reading back one projection, solving the normal
+/// equations in f64 and uploading the controls), then submits the evaluation of the maps
+/// without waiting. Later recordings on this engine see the maps filled.
+pub(crate) fn fit_on_device(
+    engine: &GpuEngine,
+    height: &DeviceBuffer,
+    has_data: &DeviceBuffer,
+    width: usize,
+    height_px: usize,
+    p: &SurfaceParams,
+    pixel_mm: f64,
+) -> Result<Option<SurfaceBuffers>> {
+    check_params(p, pixel_mm)?;
+    let pixels = width.checked_mul(height_px).filter(|&n| n <= u32::MAX as usize / 4);
+    let pixels = pixels.ok_or_else(|| {
+        Error::limits(format!("image of {width} x {height_px} pixels is too large"))
+    })?;
+    for (name, buffer) in [("height", height), ("has_data", has_data)] {
+        if buffer.len() != (pixels * 4) as u64 {
             return Err(Error::input(format!(
-                "has_data is {}x{} but the height map is {}x{}",
-                has_data.width(),
-                has_data.height(),
-                height.width(),
-                height.height()
+                "{name} buffer has {} bytes, expected {width} x {height_px} x 4",
+                buffer.len()
             )));
         }
-        let (w, h) = (height.width(), height.height());
-        check_params(p, pixel_mm)?;
-        if SeparableSolver::new(w, h, p.control_spacing_px).is_none() {
-            return Ok(None);
-        }
-        let z = self.upload(height.data())?;
-        let mask = to_words(has_data.data());
-        let mask = self.upload(&mask)?;
-        let Some(maps) = self.fit_surface(&z, &mask, w, h, p, pixel_mm)? else {
-            return Ok(None);
-        };
-        let mut rec = self.record("bspline_surface maps");
-        let reads = [&maps.z, &maps.zx, &maps.zy, &maps.zxx, &maps.zxy, &maps.zyy]
-            .map(|buffer| rec.read(buffer));
-        let back = rec.finish()?;
-        let [z, zx, zy, zxx, zxy, zyy] = reads;
-        let grid =
-            |k: Result<usize>| -> Result<Grid<f32>> { Ok(Grid::from_vec(w, h, back.f32(k?))) };
-        Ok(Some(SurfaceMaps {
-            z: grid(z)?,
-            zx: grid(zx)?,
-            zy: grid(zy)?,
-            zxx: grid(zxx)?,
-            zxy: grid(zxy)?,
-            zyy: grid(zyy)?,
-        }))
     }
+    let Some(solver) = SeparableSolver::new(width, height_px, p.control_spacing_px) else {
+        return Ok(None);
+    };
+    let passes = FitPasses::new(engine, solver.x_basis(), solver.y_basis(), pixel_mm)?;
 
-    /// Fits the surface to a height map on the device (`width * height_px` f32, mm) with
-    /// `has_data` (one u32 per pixel, 0 = no data) and evaluates its six maps on the device.
-    ///
-    /// Comes back to the host mid-way, so it takes no recording: it submits and waits
-    /// `1 + fill_iterations` times (each time reading back one projection, solving the normal
-    /// equations in f64 and uploading the controls), then submits the evaluation of the maps
-    /// without waiting. Later recordings on this engine see the maps filled.
-    pub(crate) fn fit_surface(
-        &self,
-        height: &DeviceBuffer,
-        has_data: &DeviceBuffer,
-        width: usize,
-        height_px: usize,
-        p: &SurfaceParams,
-        pixel_mm: f64,
-    ) -> Result<Option<SurfaceBuffers>> {
-        check_params(p, pixel_mm)?;
-        let pixels = width.checked_mul(height_px).filter(|&n| n <= u32::MAX as usize / 4);
-        let pixels = pixels.ok_or_else(|| {
-            Error::limits(format!("image of {width} x {height_px} pixels is too large"))
-        })?;
-        for (name, buffer) in [("height", height), ("has_data", has_data)] {
-            if buffer.len() != (pixels * 4) as u64 {
-                return Err(Error::input(format!(
-                    "{name} buffer has {} bytes, expected {width} x {height_px} x 4",
-                    buffer.len()
-                )));
+    // The first fit: T = By^T Z Bx of the image as it is, pixels without data included.
+    let mut rec = engine.record("bspline_surface projection");
+    passes.record_projection(&mut rec, height)?;
+    let k = rec.read(&passes.projection)?;
+    let mut t = projection_f64(&rec.finish()?.f32(k));
+    let mut controls = solver.solve(&t);
+
+    // EM rounds: pixels without data take the current fit; the projection is linear in
+    // the image, so only the change is projected and added to T (as the CPU does).
+    if p.fill_iterations > 0 {
+        let current = engine.storage((pixels * 4) as u64)?;
+        let delta = engine.storage((pixels * 4) as u64)?;
+        let missing = engine.storage(4)?;
+        let impute = engine.pipeline(&SHADER, "impute")?;
+        for round in 0..p.fill_iterations {
+            let uploaded = engine.upload(&controls_f32(&controls))?;
+            let mut rec = engine.record("bspline_surface fill");
+            if round == 0 {
+                rec.copy(height, &current);
             }
-        }
-        let Some(solver) = SeparableSolver::new(width, height_px, p.control_spacing_px) else {
-            return Ok(None);
-        };
-        let passes = FitPasses::new(self, solver.x_basis(), solver.y_basis(), pixel_mm)?;
-
-        // The first fit: T = By^T Z Bx of the image as it is, pixels without data included.
-        let mut rec = self.record("bspline_surface projection");
-        passes.record_projection(&mut rec, height)?;
-        let k = rec.read(&passes.projection)?;
-        let mut t = projection_f64(&rec.finish()?.f32(k));
-        let mut controls = solver.solve(&t);
-
-        // EM rounds: pixels without data take the current fit; the projection is linear in
-        // the image, so only the change is projected and added to T (as the CPU does).
-        if p.fill_iterations > 0 {
-            let current = self.storage((pixels * 4) as u64)?;
-            let delta = self.storage((pixels * 4) as u64)?;
-            let missing = self.storage(4)?;
-            let impute = self.pipeline(&SHADER, "impute")?;
-            for round in 0..p.fill_iterations {
-                let uploaded = self.upload(&controls_f32(&controls))?;
-                let mut rec = self.record("bspline_surface fill");
-                if round == 0 {
-                    rec.copy(height, &current);
-                }
-                rec.clear(&missing);
-                passes.record_control_rows(&mut rec, &uploaded)?;
-                let bindings = [
-                    has_data,
-                    &passes.y_axis.entries,
-                    &passes.control_rows,
-                    &current,
-                    &delta,
-                    &missing,
-                ];
-                rec.dispatch(&impute, Some(&passes.uniform), &bindings, groups(width, height_px))?;
-                passes.record_projection(&mut rec, &delta)?;
-                let (kt, km) = (rec.read(&passes.projection)?, rec.read(&missing)?);
-                let back = rec.finish()?;
-                if back.u32(km)[0] == 0 {
-                    break; // every pixel has data: the CPU runs no round either
-                }
-                for (t, d) in t.iter_mut().zip(projection_f64(&back.f32(kt))) {
-                    *t += d;
-                }
-                controls = solver.solve(&t);
+            rec.clear(&missing);
+            passes.record_control_rows(&mut rec, &uploaded)?;
+            let bindings = [
+                has_data,
+                &passes.y_axis.entries,
+                &passes.control_rows,
+                &current,
+                &delta,
+                &missing,
+            ];
+            rec.dispatch(&impute, Some(&passes.uniform), &bindings, groups(width, height_px))?;
+            passes.record_projection(&mut rec, &delta)?;
+            let (kt, km) = (rec.read(&passes.projection)?, rec.read(&missing)?);
+            let back = rec.finish()?;
+            if back.u32(km)[0] == 0 {
+                break; // every pixel has data: the CPU runs no round either
             }
+            for (t, d) in t.iter_mut().zip(projection_f64(&back.f32(kt))) {
+                *t += d;
+            }
+            controls = solver.solve(&t);
         }
-
-        // The maps of the final controls, left on the device.
-        let uploaded = self.upload(&controls_f32(&controls))?;
-        let bytes = (pixels * 4) as u64;
-        let out = SurfaceBuffers {
-            width,
-            height: height_px,
-            z: self.storage(bytes)?,
-            zx: self.storage(bytes)?,
-            zy: self.storage(bytes)?,
-            zxx: self.storage(bytes)?,
-            zxy: self.storage(bytes)?,
-            zyy: self.storage(bytes)?,
-        };
-        let mut rec = self.record("bspline_surface maps");
-        passes.record_control_rows(&mut rec, &uploaded)?;
-        let bindings = [
-            &passes.y_axis.entries,
-            &passes.control_rows,
-            &out.z,
-            &out.zx,
-            &out.zy,
-            &out.zxx,
-            &out.zxy,
-            &out.zyy,
-        ];
-        let eval_maps = self.pipeline(&SHADER, "eval_maps")?;
-        rec.dispatch(&eval_maps, Some(&passes.uniform), &bindings, groups(width, height_px))?;
-        rec.submit()?;
-        Ok(Some(out))
     }
 
-    /// Fails with [`Error::Limits`] when an `a x b` grid needs more 16 x 16 workgroups in a
-    /// dimension than one dispatch has.
-    fn check_surface_groups(&self, a: usize, b: usize) -> Result<()> {
-        let max = self.limits.max_compute_workgroups_per_dimension as usize;
-        if a.div_ceil(TILE) > max || b.div_ceil(TILE) > max {
-            return Err(Error::limits(format!(
-                "a {a} x {b} grid exceeds one GPU dispatch ({} a side)",
-                max * TILE
-            )));
-        }
-        Ok(())
+    // The maps of the final controls, left on the device.
+    let uploaded = engine.upload(&controls_f32(&controls))?;
+    let bytes = (pixels * 4) as u64;
+    let out = SurfaceBuffers {
+        width,
+        height: height_px,
+        z: engine.storage(bytes)?,
+        zx: engine.storage(bytes)?,
+        zy: engine.storage(bytes)?,
+        zxx: engine.storage(bytes)?,
+        zxy: engine.storage(bytes)?,
+        zyy: engine.storage(bytes)?,
+    };
+    let mut rec = engine.record("bspline_surface maps");
+    passes.record_control_rows(&mut rec, &uploaded)?;
+    let bindings = [
+        &passes.y_axis.entries,
+        &passes.control_rows,
+        &out.z,
+        &out.zx,
+        &out.zy,
+        &out.zxx,
+        &out.zxy,
+        &out.zyy,
+    ];
+    let eval_maps = engine.pipeline(&SHADER, "eval_maps")?;
+    rec.dispatch(&eval_maps, Some(&passes.uniform), &bindings, groups(width, height_px))?;
+    rec.submit()?;
+    Ok(Some(out))
+}
+
+/// Fails with [`Error::Limits`] when an `a x b` grid needs more 16 x 16 workgroups in a
+/// dimension than one dispatch has.
+fn check_surface_groups(engine: &GpuEngine, a: usize, b: usize) -> Result<()> {
+    let max = engine.limits.max_compute_workgroups_per_dimension as usize;
+    if a.div_ceil(TILE) > max || b.div_ceil(TILE) > max {
+        return Err(Error::limits(format!(
+            "a {a} x {b} grid exceeds one GPU dispatch ({} a side)",
+            max * TILE
+        )));
     }
+    Ok(())
 }
 
 /// Workgroups covering an `a x b` grid.
@@ -274,7 +271,7 @@ impl FitPasses {
     fn new(engine: &GpuEngine, bx: &AxisBasis, by: &AxisBasis, pixel_mm: f64) -> Result<FitPasses> {
         let (width, height, ncx, ncy) = (bx.len(), by.len(), bx.controls(), by.controls());
         for (a, b) in [(ncx, height), (width, ncy), (width, height), (ncx, ncy)] {
-            engine.check_surface_groups(a, b)?;
+            check_surface_groups(engine, a, b)?;
         }
         Ok(FitPasses {
             uniform: SurfaceUniform {

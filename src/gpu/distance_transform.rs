@@ -51,139 +51,141 @@ super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", DistanceP
     width, height, use_bbox,
 });
 
-impl GpuEngine {
-    /// Records `kernels_ref::distance_transform::nearest_feature_for` on device masks (one u32
-    /// per pixel, non-zero = set): for every pixel of the bounding box of `features | queries`
-    /// the linear index `y * width + x` of its nearest feature pixel, `u32::MAX` outside the
-    /// box or where there is no feature (the CPU's `Grid<u32>` layout, row-major).
-    pub(crate) fn record_nearest_feature_for(
-        &self,
-        rec: &mut Recording<'_>,
-        features: &DeviceBuffer,
-        queries: &DeviceBuffer,
-        width: usize,
-        height: usize,
-    ) -> Result<DeviceBuffer> {
-        self.record_nearest(rec, features, Some(queries), width, height)
-    }
+/// Records `kernels_ref::distance_transform::nearest_feature_for` on device masks (one u32
+/// per pixel, non-zero = set): for every pixel of the bounding box of `features | queries`
+/// the linear index `y * width + x` of its nearest feature pixel, `u32::MAX` outside the
+/// box or where there is no feature (the CPU's `Grid<u32>` layout, row-major).
+pub(crate) fn record_nearest_feature_for(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    features: &DeviceBuffer,
+    queries: &DeviceBuffer,
+    width: usize,
+    height: usize,
+) -> Result<DeviceBuffer> {
+    record_nearest(engine, rec, features, Some(queries), width, height)
+}
 
-    /// Records `kernels_ref::distance_transform::nearest_feature`'s `nearest` map of a device
-    /// mask: the nearest feature index of every pixel (`u32::MAX`: no feature at all).
-    pub(crate) fn record_nearest_feature(
-        &self,
-        rec: &mut Recording<'_>,
-        features: &DeviceBuffer,
-        width: usize,
-        height: usize,
-    ) -> Result<DeviceBuffer> {
-        self.record_nearest(rec, features, None, width, height)
-    }
+/// Records `kernels_ref::distance_transform::nearest_feature`'s `nearest` map of a device
+/// mask: the nearest feature index of every pixel (`u32::MAX`: no feature at all).
+pub(crate) fn record_nearest_feature(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    features: &DeviceBuffer,
+    width: usize,
+    height: usize,
+) -> Result<DeviceBuffer> {
+    record_nearest(engine, rec, features, None, width, height)
+}
 
-    fn record_nearest(
-        &self,
-        rec: &mut Recording<'_>,
-        features: &DeviceBuffer,
-        queries: Option<&DeviceBuffer>,
-        width: usize,
-        height: usize,
-    ) -> Result<DeviceBuffer> {
-        let pixels = width * height;
-        if pixels == 0 {
-            return Err(Error::input(format!("empty {width}x{height} image")));
-        }
-        let max_side =
-            if self.is_software() { MAX_SOFTWARE_SIDE } else { MAX_DISTANCE_TRANSFORM_SIDE };
-        if width > max_side || height > max_side {
-            return Err(Error::limits(format!(
-                "{width}x{height} image: the GPU distance transform on {} takes up to \
-                 {max_side} px a side",
-                self.adapter_name()
-            )));
-        }
-        check_buffer("features", features, pixels)?;
-        if let Some(q) = queries {
-            check_buffer("queries", q, pixels)?;
-        }
-        let params = DistanceParams {
-            width: width as u32,
-            height: height as u32,
-            use_bbox: queries.is_some() as u32,
-            padding: 0,
-        };
-        let rows = self.storage(pixels as u64 * 4)?;
-        let stack = self.storage(pixels as u64 * 8)?;
-        let counts = self.storage(height as u64 * 4)?;
-        let ends = self.storage(pixels as u64 * 4)?;
-        let nearest = self.storage(pixels as u64 * 4)?;
-        let bbox = self.upload(&[u32::MAX, u32::MAX, 0, 0])?;
-        let columns = self.pipeline(&SHADER, "columns")?;
-        let envelope = self.pipeline(&SHADER, "envelope")?;
-        let argmin = self.pipeline(&SHADER, "argmin")?;
-        // Without queries the features stand in for them (read-only, ignored by the shader).
-        let queries = queries.unwrap_or(features);
-        rec.dispatch(
-            &columns,
-            Some(&params),
-            &[features, queries, &rows, &bbox],
-            [width.div_ceil(WORKGROUP) as u32, 1, 1],
-        )?;
-        rec.dispatch(
-            &envelope,
-            Some(&params),
-            &[&rows, &bbox, &stack, &counts, &ends],
-            [height.div_ceil(WORKGROUP) as u32, 1, 1],
-        )?;
-        rec.dispatch(
-            &argmin,
-            Some(&params),
-            &[&rows, &bbox, &stack, &counts, &ends, &nearest],
-            [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1],
-        )?;
-        Ok(nearest)
+fn record_nearest(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    features: &DeviceBuffer,
+    queries: Option<&DeviceBuffer>,
+    width: usize,
+    height: usize,
+) -> Result<DeviceBuffer> {
+    let pixels = width * height;
+    if pixels == 0 {
+        return Err(Error::input(format!("empty {width}x{height} image")));
     }
+    let max_side =
+        if engine.is_software() { MAX_SOFTWARE_SIDE } else { MAX_DISTANCE_TRANSFORM_SIDE };
+    if width > max_side || height > max_side {
+        return Err(Error::limits(format!(
+            "{width}x{height} image: the GPU distance transform on {} takes up to \
+             {max_side} px a side",
+            engine.adapter_name()
+        )));
+    }
+    check_buffer("features", features, pixels)?;
+    if let Some(q) = queries {
+        check_buffer("queries", q, pixels)?;
+    }
+    let params = DistanceParams {
+        width: width as u32,
+        height: height as u32,
+        use_bbox: queries.is_some() as u32,
+        padding: 0,
+    };
+    let rows = engine.storage(pixels as u64 * 4)?;
+    let stack = engine.storage(pixels as u64 * 8)?;
+    let counts = engine.storage(height as u64 * 4)?;
+    let ends = engine.storage(pixels as u64 * 4)?;
+    let nearest = engine.storage(pixels as u64 * 4)?;
+    let bbox = engine.upload(&[u32::MAX, u32::MAX, 0, 0])?;
+    let columns = engine.pipeline(&SHADER, "columns")?;
+    let envelope = engine.pipeline(&SHADER, "envelope")?;
+    let argmin = engine.pipeline(&SHADER, "argmin")?;
+    // Without queries the features stand in for them (read-only, ignored by the shader).
+    let queries = queries.unwrap_or(features);
+    rec.dispatch(
+        &columns,
+        Some(&params),
+        &[features, queries, &rows, &bbox],
+        [width.div_ceil(WORKGROUP) as u32, 1, 1],
+    )?;
+    rec.dispatch(
+        &envelope,
+        Some(&params),
+        &[&rows, &bbox, &stack, &counts, &ends],
+        [height.div_ceil(WORKGROUP) as u32, 1, 1],
+    )?;
+    rec.dispatch(
+        &argmin,
+        Some(&params),
+        &[&rows, &bbox, &stack, &counts, &ends, &nearest],
+        [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1],
+    )?;
+    Ok(nearest)
+}
 
-    /// GPU twin of `kernels_ref::distance_transform::nearest_feature_for`: identical indices.
-    pub fn nearest_feature_for(&self, features: &Mask, queries: &Mask) -> Result<Grid<u32>> {
-        let (w, h) = (features.width(), features.height());
-        if !queries.same_shape(features) {
-            return Err(Error::input(format!(
-                "queries mask is {}x{}, features mask is {w}x{h}",
-                queries.width(),
-                queries.height()
-            )));
-        }
-        if w * h == 0 {
-            return Ok(Grid::new(w, h, u32::MAX));
-        }
-        let f = self.upload(&to_words(features.data()))?;
-        let q = self.upload(&to_words(queries.data()))?;
-        let mut rec = self.record("nearest_feature_for");
-        let out = self.record_nearest_feature_for(&mut rec, &f, &q, w, h)?;
-        let k = rec.read(&out)?;
-        Ok(Grid::from_vec(w, h, rec.finish()?.u32(k)))
+/// GPU twin of `kernels_ref::distance_transform::nearest_feature_for`: identical indices.
+pub fn nearest_feature_for(
+    engine: &GpuEngine,
+    features: &Mask,
+    queries: &Mask,
+) -> Result<Grid<u32>> {
+    let (w, h) = (features.width(), features.height());
+    if !queries.same_shape(features) {
+        return Err(Error::input(format!(
+            "queries mask is {}x{}, features mask is {w}x{h}",
+            queries.width(),
+            queries.height()
+        )));
     }
+    if w * h == 0 {
+        return Ok(Grid::new(w, h, u32::MAX));
+    }
+    let f = engine.upload(&to_words(features.data()))?;
+    let q = engine.upload(&to_words(queries.data()))?;
+    let mut rec = engine.record("nearest_feature_for");
+    let out = record_nearest_feature_for(engine, &mut rec, &f, &q, w, h)?;
+    let k = rec.read(&out)?;
+    Ok(Grid::from_vec(w, h, rec.finish()?.u32(k)))
+}
 
-    /// GPU twin of `kernels_ref::distance_transform::nearest_feature`: identical `nearest`;
-    /// `dist2` follows from it on the host, with the CPU's arithmetic.
-    pub fn nearest_feature(&self, features: &Mask) -> Result<NearestFeature> {
-        let (w, h) = (features.width(), features.height());
-        if w * h == 0 {
-            let dist2 = Grid::new(w, h, f32::INFINITY);
-            return Ok(NearestFeature { dist2, nearest: Grid::new(w, h, u32::MAX) });
-        }
-        let f = self.upload(&to_words(features.data()))?;
-        let mut rec = self.record("nearest_feature");
-        let out = self.record_nearest_feature(&mut rec, &f, w, h)?;
-        let k = rec.read(&out)?;
-        let nearest = Grid::from_vec(w, h, rec.finish()?.u32(k));
-        let dist2 = Grid::from_fn(w, h, |x, y| match nearest[(x, y)] {
-            u32::MAX => f32::INFINITY,
-            n => {
-                let (fx, fy) = (n as usize % w, n as usize / w);
-                let d2 = (fx.abs_diff(x) as i64).pow(2) + (fy.abs_diff(y) as i64).pow(2);
-                d2 as f32
-            }
-        });
-        Ok(NearestFeature { dist2, nearest })
+/// GPU twin of `kernels_ref::distance_transform::nearest_feature`: identical `nearest`;
+/// `dist2` follows from it on the host, with the CPU's arithmetic.
+pub fn nearest_feature(engine: &GpuEngine, features: &Mask) -> Result<NearestFeature> {
+    let (w, h) = (features.width(), features.height());
+    if w * h == 0 {
+        let dist2 = Grid::new(w, h, f32::INFINITY);
+        return Ok(NearestFeature { dist2, nearest: Grid::new(w, h, u32::MAX) });
     }
+    let f = engine.upload(&to_words(features.data()))?;
+    let mut rec = engine.record("nearest_feature");
+    let out = record_nearest_feature(engine, &mut rec, &f, w, h)?;
+    let k = rec.read(&out)?;
+    let nearest = Grid::from_vec(w, h, rec.finish()?.u32(k));
+    let dist2 = Grid::from_fn(w, h, |x, y| match nearest[(x, y)] {
+        u32::MAX => f32::INFINITY,
+        n => {
+            let (fx, fy) = (n as usize % w, n as usize / w);
+            let d2 = (fx.abs_diff(x) as i64).pow(2) + (fy.abs_diff(y) as i64).pow(2);
+            d2 as f32
+        }
+    });
+    Ok(NearestFeature { dist2, nearest })
 }

@@ -93,107 +93,105 @@ impl FindddReads {
     }
 }
 
-impl GpuEngine {
-    /// FINDDD descriptors of the kept regions, in the order of
-    /// `kernels_ref::finddd::finddd_regions`, from the fitted surface's slopes and the garment
-    /// mask; equal to the CPU twin within 1e-4 relative or 1e-5 absolute per value for regions
-    /// up to a few hundred pixels (f32 sums of one cell's votes).
-    ///
-    /// Fails with [`Error::Parameter`] for invalid `p` and [`Error::Input`] for maps of
-    /// different shapes.
-    pub fn finddd_descriptors(
-        &self,
-        zx: &Grid<f32>,
-        zy: &Grid<f32>,
-        garment: &Mask,
-        p: &FindddParams,
-    ) -> Result<Vec<[f32; FINDDD_DIMS]>> {
-        p.validate().map_err(Error::parameter)?;
-        if !(zx.same_shape(zy) && zx.same_shape(garment)) {
-            return Err(Error::input(format!(
-                "FINDDD maps differ in shape: zx {}x{}, zy {}x{}, garment {}x{}",
-                zx.width(),
-                zx.height(),
-                zy.width(),
-                zy.height(),
-                garment.width(),
-                garment.height()
-            )));
-        }
-        let (w, h) = (zx.width(), zx.height());
-        if p.regions_along(w) * p.regions_along(h) == 0 {
-            return Ok(Vec::new());
-        }
-        let mask = to_words(garment.data());
-        let (zx_dev, zy_dev, mask_dev) =
-            (self.upload(zx.data())?, self.upload(zy.data())?, self.upload(&mask)?);
-        let mut rec = self.record("finddd");
-        let out = self.record_finddd(&mut rec, &zx_dev, &zy_dev, &mask_dev, w, h, p)?;
-        let reads = out.read(&mut rec)?;
-        Ok(reads.descriptors(&rec.finish()?, p))
+/// FINDDD descriptors of the kept regions, in the order of
+/// `kernels_ref::finddd::finddd_regions`, from the fitted surface's slopes and the garment
+/// mask; equal to the CPU twin within 1e-4 relative or 1e-5 absolute per value for regions
+/// up to a few hundred pixels (f32 sums of one cell's votes).
+///
+/// Fails with [`Error::Parameter`] for invalid `p` and [`Error::Input`] for maps of
+/// different shapes.
+pub fn run(
+    engine: &GpuEngine,
+    zx: &Grid<f32>,
+    zy: &Grid<f32>,
+    garment: &Mask,
+    p: &FindddParams,
+) -> Result<Vec<[f32; FINDDD_DIMS]>> {
+    p.validate().map_err(Error::parameter)?;
+    if !(zx.same_shape(zy) && zx.same_shape(garment)) {
+        return Err(Error::input(format!(
+            "FINDDD maps differ in shape: zx {}x{}, zy {}x{}, garment {}x{}",
+            zx.width(),
+            zx.height(),
+            zy.width(),
+            zy.height(),
+            garment.width(),
+            garment.height()
+        )));
     }
+    let (w, h) = (zx.width(), zx.height());
+    if p.regions_along(w) * p.regions_along(h) == 0 {
+        return Ok(Vec::new());
+    }
+    let mask = to_words(garment.data());
+    let (zx_dev, zy_dev, mask_dev) =
+        (engine.upload(zx.data())?, engine.upload(zy.data())?, engine.upload(&mask)?);
+    let mut rec = engine.record("finddd");
+    let out = record(engine, &mut rec, &zx_dev, &zy_dev, &mask_dev, w, h, p)?;
+    let reads = out.read(&mut rec)?;
+    Ok(reads.descriptors(&rec.finish()?, p))
+}
 
-    /// Records the stage on maps already on the device (`zx`, `zy`: f32, `garment`: u32 per
-    /// pixel, `width * height` each) and returns every grid region's descriptor and garment
-    /// count, filled once `rec` has run.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn record_finddd(
-        &self,
-        rec: &mut Recording<'_>,
-        zx: &DeviceBuffer,
-        zy: &DeviceBuffer,
-        garment: &DeviceBuffer,
-        width: usize,
-        height: usize,
-        p: &FindddParams,
-    ) -> Result<FindddBuffers> {
-        p.validate().map_err(Error::parameter)?;
-        let pixels = width.checked_mul(height).ok_or_else(|| {
-            Error::limits(format!("image of {width} x {height} pixels is too large"))
-        })?;
-        for (name, buffer) in [("FINDDD zx", zx), ("FINDDD zy", zy), ("FINDDD garment", garment)] {
-            check_buffer(name, buffer, pixels)?;
-        }
-        let (regions_x, regions_y) = (p.regions_along(width), p.regions_along(height));
-        let regions = regions_x * regions_y;
-        let mut out = FindddBuffers { regions_x, regions_y, chunks: Vec::new() };
-        if regions == 0 {
-            return Ok(out);
-        }
-        let pipeline = self.pipeline(&SHADER, "main")?;
-        // Descriptors of one chunk fill at most one binding (and no more f32 values than
-        // `max_chunk_pixels`, the engine's memory bound); workgroups at most a 2-D dispatch.
-        let binding = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size);
-        let per_dimension = self.limits.max_compute_workgroups_per_dimension as usize;
-        let per_chunk = ((binding / DESCRIPTOR_BYTES) as usize)
-            .min(self.max_chunk_pixels / FINDDD_DIMS)
-            .min(per_dimension * per_dimension)
-            .max(1);
-        for first in (0..regions).step_by(per_chunk) {
-            let count = per_chunk.min(regions - first);
-            let chunk = FindddChunk {
-                first_region: first,
-                count,
-                descriptors: self.storage(count as u64 * DESCRIPTOR_BYTES)?,
-                garment_counts: self.storage(count as u64 * 4)?,
-            };
-            let [groups_x, groups_y, row_stride] = self.linear_dispatch(count, 1);
-            let params = FindddUniform {
-                width: width as u32,
-                height: height as u32,
-                region_px: p.region_px as u32,
-                stride_px: p.stride_px as u32,
-                regions_x: regions_x as u32,
-                first_region: first as u32,
-                region_count: count as u32,
-                row_stride,
-                min_garment: p.min_garment_pixels() as u32,
-                padding: [0; 3],
-            };
-            let bindings = [zx, zy, garment, &chunk.descriptors, &chunk.garment_counts];
-            rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
-            out.chunks.push(chunk);
-        }
-        Ok(out)
+/// Records the stage on maps already on the device (`zx`, `zy`: f32, `garment`: u32 per
+/// pixel, `width * height` each) and returns every grid region's descriptor and garment
+/// count, filled once `rec` has run.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn record(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    zx: &DeviceBuffer,
+    zy: &DeviceBuffer,
+    garment: &DeviceBuffer,
+    width: usize,
+    height: usize,
+    p: &FindddParams,
+) -> Result<FindddBuffers> {
+    p.validate().map_err(Error::parameter)?;
+    let pixels = width
+        .checked_mul(height)
+        .ok_or_else(|| Error::limits(format!("image of {width} x {height} pixels is too large")))?;
+    for (name, buffer) in [("FINDDD zx", zx), ("FINDDD zy", zy), ("FINDDD garment", garment)] {
+        check_buffer(name, buffer, pixels)?;
     }
+    let (regions_x, regions_y) = (p.regions_along(width), p.regions_along(height));
+    let regions = regions_x * regions_y;
+    let mut out = FindddBuffers { regions_x, regions_y, chunks: Vec::new() };
+    if regions == 0 {
+        return Ok(out);
+    }
+    let pipeline = engine.pipeline(&SHADER, "main")?;
+    // Descriptors of one chunk fill at most one binding (and no more f32 values than
+    // `max_chunk_pixels`, the engine's memory bound); workgroups at most a 2-D dispatch.
+    let binding = engine.limits.max_storage_buffer_binding_size.min(engine.limits.max_buffer_size);
+    let per_dimension = engine.limits.max_compute_workgroups_per_dimension as usize;
+    let per_chunk = ((binding / DESCRIPTOR_BYTES) as usize)
+        .min(engine.max_chunk_pixels / FINDDD_DIMS)
+        .min(per_dimension * per_dimension)
+        .max(1);
+    for first in (0..regions).step_by(per_chunk) {
+        let count = per_chunk.min(regions - first);
+        let chunk = FindddChunk {
+            first_region: first,
+            count,
+            descriptors: engine.storage(count as u64 * DESCRIPTOR_BYTES)?,
+            garment_counts: engine.storage(count as u64 * 4)?,
+        };
+        let [groups_x, groups_y, row_stride] = engine.linear_dispatch(count, 1);
+        let params = FindddUniform {
+            width: width as u32,
+            height: height as u32,
+            region_px: p.region_px as u32,
+            stride_px: p.stride_px as u32,
+            regions_x: regions_x as u32,
+            first_region: first as u32,
+            region_count: count as u32,
+            row_stride,
+            min_garment: p.min_garment_pixels() as u32,
+            padding: [0; 3],
+        };
+        let bindings = [zx, zy, garment, &chunk.descriptors, &chunk.garment_counts];
+        rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
+        out.chunks.push(chunk);
+    }
+    Ok(out)
 }

@@ -29,81 +29,79 @@ const SHADER: Shader = wgsl_shader!("height_map");
 /// The shader's workgroup is 16 x 16 pixels.
 const TILE: usize = 16;
 
-impl GpuEngine {
-    /// Height (mm) above `plane` of every pixel of `depth` (mm), NaN where the depth is not
-    /// finite, as `kernels_ref::plane::height_above_plane` computes it in f64.
-    ///
-    /// Within ~1e-7 relative plus ~3e-8 mm of the CPU (see the shader for how f32 avoids the
-    /// cancellation of depth against the plane offset).
-    pub fn height_above_plane(
-        &self,
-        depth: &Grid<f32>,
-        plane: &Plane,
-        cam: &Intrinsics,
-    ) -> Result<Grid<f32>> {
-        let (w, h) = (depth.width(), depth.height());
-        if depth.is_empty() {
-            check_geometry(plane, cam)?;
-            return Ok(Grid::new(w, h, f32::NAN));
-        }
-        let input = self.upload(depth.data())?;
-        let mut rec = self.record("height_map");
-        let out = self.record_height_above_plane(&mut rec, &input, w, h, plane, cam)?;
-        let k = rec.read(&out)?;
-        let back = rec.finish()?;
-        Ok(Grid::from_vec(w, h, back.f32(k)))
-    }
-
-    /// Records the stage on a depth map already on the device (`width * height` f32, mm,
-    /// row-major) and returns the height map (f32, NaN where the depth is not finite), filled
-    /// once `rec` has run.
-    pub(crate) fn record_height_above_plane(
-        &self,
-        rec: &mut Recording<'_>,
-        depth: &DeviceBuffer,
-        width: usize,
-        height: usize,
-        plane: &Plane,
-        cam: &Intrinsics,
-    ) -> Result<DeviceBuffer> {
+/// Height (mm) above `plane` of every pixel of `depth` (mm), NaN where the depth is not
+/// finite, as `kernels_ref::plane::height_above_plane` computes it in f64.
+///
+/// Within ~1e-7 relative plus ~3e-8 mm of the CPU (see the shader for how f32 avoids the
+/// cancellation of depth against the plane offset).
+pub fn height_above_plane(
+    engine: &GpuEngine,
+    depth: &Grid<f32>,
+    plane: &Plane,
+    cam: &Intrinsics,
+) -> Result<Grid<f32>> {
+    let (w, h) = (depth.width(), depth.height());
+    if depth.is_empty() {
         check_geometry(plane, cam)?;
-        let pixels =
-            width.checked_mul(height).filter(|&n| n <= u32::MAX as usize).ok_or_else(|| {
-                Error::limits(format!("image of {width} x {height} pixels is too large"))
-            })?;
-        if depth.len() != (pixels * 4) as u64 {
-            return Err(Error::device(format!(
-                "depth buffer has {} bytes, expected {width} x {height} f32 = {} bytes",
-                depth.len(),
-                pixels * 4
-            )));
-        }
-        let max_groups = self.limits.max_compute_workgroups_per_dimension as usize;
-        if width.div_ceil(TILE) > max_groups || height.div_ceil(TILE) > max_groups {
-            return Err(Error::limits(format!(
-                "image of {width} x {height} pixels exceeds one GPU dispatch ({} px a side)",
-                max_groups * TILE
-            )));
-        }
-        let out = self.storage((pixels * 4) as u64)?;
-        if pixels == 0 {
-            return Ok(out);
-        }
-        let terms = RayTerms::new(width, height, plane, cam);
-        let columns = self.upload(&terms.columns)?;
-        let rows = self.upload(&terms.rows)?;
-        let offset_hi = plane.offset as f32;
-        let params = HeightParams {
-            width: width as u32,
-            height: height as u32,
-            offset_hi,
-            offset_lo: (plane.offset - offset_hi as f64) as f32,
-        };
-        let pipeline = self.pipeline(&SHADER, "main")?;
-        let groups = [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1];
-        rec.dispatch(&pipeline, Some(&params), &[depth, &columns, &rows, &out], groups)?;
-        Ok(out)
+        return Ok(Grid::new(w, h, f32::NAN));
     }
+    let input = engine.upload(depth.data())?;
+    let mut rec = engine.record("height_map");
+    let out = record(engine, &mut rec, &input, w, h, plane, cam)?;
+    let k = rec.read(&out)?;
+    let back = rec.finish()?;
+    Ok(Grid::from_vec(w, h, back.f32(k)))
+}
+
+/// Records the stage on a depth map already on the device (`width * height` f32, mm,
+/// row-major) and returns the height map (f32, NaN where the depth is not finite), filled
+/// once `rec` has run.
+pub(crate) fn record(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    depth: &DeviceBuffer,
+    width: usize,
+    height: usize,
+    plane: &Plane,
+    cam: &Intrinsics,
+) -> Result<DeviceBuffer> {
+    check_geometry(plane, cam)?;
+    let pixels = width
+        .checked_mul(height)
+        .filter(|&n| n <= u32::MAX as usize)
+        .ok_or_else(|| Error::limits(format!("image of {width} x {height} pixels is too large")))?;
+    if depth.len() != (pixels * 4) as u64 {
+        return Err(Error::device(format!(
+            "depth buffer has {} bytes, expected {width} x {height} f32 = {} bytes",
+            depth.len(),
+            pixels * 4
+        )));
+    }
+    let max_groups = engine.limits.max_compute_workgroups_per_dimension as usize;
+    if width.div_ceil(TILE) > max_groups || height.div_ceil(TILE) > max_groups {
+        return Err(Error::limits(format!(
+            "image of {width} x {height} pixels exceeds one GPU dispatch ({} px a side)",
+            max_groups * TILE
+        )));
+    }
+    let out = engine.storage((pixels * 4) as u64)?;
+    if pixels == 0 {
+        return Ok(out);
+    }
+    let terms = RayTerms::new(width, height, plane, cam);
+    let columns = engine.upload(&terms.columns)?;
+    let rows = engine.upload(&terms.rows)?;
+    let offset_hi = plane.offset as f32;
+    let params = HeightParams {
+        width: width as u32,
+        height: height as u32,
+        offset_hi,
+        offset_lo: (plane.offset - offset_hi as f64) as f32,
+    };
+    let pipeline = engine.pipeline(&SHADER, "main")?;
+    let groups = [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1];
+    rec.dispatch(&pipeline, Some(&params), &[depth, &columns, &rows, &out], groups)?;
+    Ok(out)
 }
 
 /// `n . ray(x, y) = column[x] + row[y]` (the CPU's `along_x` and `along_y`), each split into

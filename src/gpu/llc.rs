@@ -133,161 +133,159 @@ pub(crate) struct LlcBuffers {
     _scratch: Vec<DeviceBuffer>,
 }
 
-impl GpuEngine {
-    /// Uploads `codebook`'s atoms once; the populations stay on the host for the weights.
-    pub fn upload_codebook(&self, codebook: &Codebook) -> Result<GpuCodebook> {
-        if codebook.k() > u32::MAX as usize / codebook.dim().max(1) {
-            return Err(Error::limits(format!("codebook of {} atoms is too large", codebook.k())));
-        }
-        Ok(GpuCodebook {
-            k: codebook.k(),
-            dim: codebook.dim(),
-            atoms: self.upload(codebook.atoms())?,
-            populations: codebook.populations().to_vec(),
-            scales: Mutex::new(Vec::new()),
+/// Uploads `codebook`'s atoms once; the populations stay on the host for the weights.
+pub fn upload_codebook(engine: &GpuEngine, codebook: &Codebook) -> Result<GpuCodebook> {
+    if codebook.k() > u32::MAX as usize / codebook.dim().max(1) {
+        return Err(Error::limits(format!("codebook of {} atoms is too large", codebook.k())));
+    }
+    Ok(GpuCodebook {
+        k: codebook.k(),
+        dim: codebook.dim(),
+        atoms: engine.upload(codebook.atoms())?,
+        populations: codebook.populations().to_vec(),
+        scales: Mutex::new(Vec::new()),
+    })
+}
+
+/// The L2-normalised sum of the LLC codes of `descriptors` (row-major, `codebook.dim()`
+/// values each): K values, like [`crate::encoding::llc_encode`]; all zeros for no
+/// descriptors.
+///
+/// Errors: [`Error::Parameter`] when k exceeds K or [`GPU_MAX_NEIGHBOURS`];
+/// [`Error::Input`] when the length is not a multiple of the dimension or a value is NaN
+/// or infinite; [`Error::Limits`] when the descriptors exceed one storage binding.
+pub fn encode(
+    engine: &GpuEngine,
+    codebook: &GpuCodebook,
+    params: &CheckedLlcParams,
+    descriptors: &[f32],
+) -> Result<Vec<f32>> {
+    check_neighbours(params, codebook)?;
+    let n = check_descriptors(descriptors, codebook.dim, "GPU LLC")?;
+    let uploaded = engine.upload(descriptors)?;
+    let chunk = DeviceDescriptors { descriptors: &uploaded, n, status: None };
+    let mut rec = engine.record("llc");
+    let out = record_encode(engine, &mut rec, codebook, params, &[chunk], false)?;
+    let pooled = rec.read(&out.pooled)?;
+    Ok(rec.finish()?.f32(pooled))
+}
+
+/// Every descriptor's code (atoms by increasing key, coefficients summing to one), like
+/// [`crate::encoding::llc_code`] on each row; the coefficients are the shader's f32.
+/// For inspection and tests: [`GpuEngine::llc_encode`] does not read them back.
+///
+/// Errors: as [`GpuEngine::llc_encode`].
+pub fn codes(
+    engine: &GpuEngine,
+    codebook: &GpuCodebook,
+    params: &CheckedLlcParams,
+    descriptors: &[f32],
+) -> Result<Vec<LlcCode>> {
+    check_neighbours(params, codebook)?;
+    let n = check_descriptors(descriptors, codebook.dim, "GPU LLC")?;
+    let uploaded = engine.upload(descriptors)?;
+    let chunk = DeviceDescriptors { descriptors: &uploaded, n, status: None };
+    let mut rec = engine.record("llc codes");
+    let out = record_encode(engine, &mut rec, codebook, params, &[chunk], true)?;
+    let codes = out.codes.as_ref().map(|codes| rec.read(codes)).transpose()?;
+    let back = rec.finish()?;
+    let pairs = codes.map(|c| back.u32(c)).unwrap_or_default();
+    let k = params.neighbours();
+    Ok(pairs
+        .chunks_exact(2 * k)
+        .take(n)
+        .map(|code| LlcCode {
+            atoms: code.chunks_exact(2).map(|p| p[0] as usize).collect(),
+            coefficients: code.chunks_exact(2).map(|p| f32::from_bits(p[1]) as f64).collect(),
         })
-    }
+        .collect())
+}
 
-    /// The L2-normalised sum of the LLC codes of `descriptors` (row-major, `codebook.dim()`
-    /// values each): K values, like [`crate::encoding::llc_encode`]; all zeros for no
-    /// descriptors.
-    ///
-    /// Errors: [`Error::Parameter`] when k exceeds K or [`GPU_MAX_NEIGHBOURS`];
-    /// [`Error::Input`] when the length is not a multiple of the dimension or a value is NaN
-    /// or infinite; [`Error::Limits`] when the descriptors exceed one storage binding.
-    pub fn llc_encode(
-        &self,
-        codebook: &GpuCodebook,
-        params: &CheckedLlcParams,
-        descriptors: &[f32],
-    ) -> Result<Vec<f32>> {
-        check_neighbours(params, codebook)?;
-        let n = check_descriptors(descriptors, codebook.dim, "GPU LLC")?;
-        let uploaded = self.upload(descriptors)?;
-        let chunk = DeviceDescriptors { descriptors: &uploaded, n, status: None };
-        let mut rec = self.record("llc");
-        let out = self.record_llc_encode(&mut rec, codebook, params, &[chunk], false)?;
-        let pooled = rec.read(&out.pooled)?;
-        Ok(rec.finish()?.f32(pooled))
+/// Records the stage on a frame's descriptors already on the device, in one or more
+/// chunks (e.g. the BSP stage's, with its status buffers), and returns the pooled code of
+/// all their used rows (and, with `write_codes`, every row's k (atom, weight bits) pairs
+/// in chunk order, `NO_ATOM = u32::MAX` pairs for unused rows), filled once `rec` has run.
+pub(crate) fn record_encode(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    codebook: &GpuCodebook,
+    params: &CheckedLlcParams,
+    chunks: &[DeviceDescriptors<'_>],
+    write_codes: bool,
+) -> Result<LlcBuffers> {
+    check_neighbours(params, codebook)?;
+    for chunk in chunks {
+        check_device_descriptors(chunk, codebook.dim, "GPU LLC")?;
     }
+    let k = params.neighbours();
+    let rows: usize = chunks.iter().map(|c| c.n).sum();
+    let blocks: usize = chunks.iter().map(|c| c.n.div_ceil(WORKGROUP_SIZE)).sum();
+    if rows >= u32::MAX as usize / k || blocks >= u32::MAX as usize / codebook.k {
+        return Err(Error::limits(format!("GPU LLC: {rows} descriptors are too many")));
+    }
+    let partials = engine.storage((blocks.max(1) * codebook.k * 4) as u64)?;
+    let pooled = engine.storage((codebook.k * 4) as u64)?;
+    let codes =
+        if write_codes { Some(engine.storage((rows.max(1) * k * 8) as u64)?) } else { None };
+    // Placeholder bindings for what is not wanted (the shader never touches them); two, as
+    // one buffer cannot be bound both read-write and read-only in a dispatch.
+    let no_codes = engine.storage(8)?;
+    let no_status = engine.storage(4)?;
+    let codes_binding = codes.as_ref().unwrap_or(&no_codes);
+    let scales = scales_for(engine, codebook, params.weighting())?;
+    let encode = engine.pipeline(&SHADER, "encode")?;
+    let mut block = LlcParamsBlock {
+        n: 0,
+        dim: codebook.dim as u32,
+        atoms: codebook.k as u32,
+        neighbours: k as u32,
+        row_stride: 0,
+        blocks: blocks as u32,
+        write_codes: write_codes as u32,
+        beta: params.beta() as f32,
+        one: 1.0,
+        block_offset: 0,
+        row_offset: 0,
+        use_status: 0,
+    };
+    for chunk in chunks.iter().filter(|c| c.n > 0) {
+        let [groups_x, groups_y, row_stride] = engine.linear_dispatch(chunk.n, WORKGROUP_SIZE);
+        block.n = chunk.n as u32;
+        block.row_stride = row_stride;
+        block.use_status = chunk.status.is_some() as u32;
+        let bindings = [
+            &partials,
+            &pooled,
+            &codebook.atoms,
+            scales.as_ref(),
+            chunk.descriptors,
+            codes_binding,
+            chunk.status.unwrap_or(&no_status),
+        ];
+        rec.dispatch(&encode, Some(&block), &bindings, [groups_x, groups_y, 1])?;
+        block.block_offset += chunk.n.div_ceil(WORKGROUP_SIZE) as u32;
+        block.row_offset += chunk.n as u32;
+    }
+    let pool = engine.pipeline(&SHADER, "pool")?;
+    rec.dispatch(&pool, Some(&block), &[&partials, &pooled], [1, 1, 1])?;
+    Ok(LlcBuffers { pooled, codes, _scratch: vec![partials, no_codes, no_status] })
+}
 
-    /// Every descriptor's code (atoms by increasing key, coefficients summing to one), like
-    /// [`crate::encoding::llc_code`] on each row; the coefficients are the shader's f32.
-    /// For inspection and tests: [`GpuEngine::llc_encode`] does not read them back.
-    ///
-    /// Errors: as [`GpuEngine::llc_encode`].
-    pub fn llc_codes(
-        &self,
-        codebook: &GpuCodebook,
-        params: &CheckedLlcParams,
-        descriptors: &[f32],
-    ) -> Result<Vec<LlcCode>> {
-        check_neighbours(params, codebook)?;
-        let n = check_descriptors(descriptors, codebook.dim, "GPU LLC")?;
-        let uploaded = self.upload(descriptors)?;
-        let chunk = DeviceDescriptors { descriptors: &uploaded, n, status: None };
-        let mut rec = self.record("llc codes");
-        let out = self.record_llc_encode(&mut rec, codebook, params, &[chunk], true)?;
-        let codes = out.codes.as_ref().map(|codes| rec.read(codes)).transpose()?;
-        let back = rec.finish()?;
-        let pairs = codes.map(|c| back.u32(c)).unwrap_or_default();
-        let k = params.neighbours();
-        Ok(pairs
-            .chunks_exact(2 * k)
-            .take(n)
-            .map(|code| LlcCode {
-                atoms: code.chunks_exact(2).map(|p| p[0] as usize).collect(),
-                coefficients: code.chunks_exact(2).map(|p| f32::from_bits(p[1]) as f64).collect(),
-            })
-            .collect())
+/// The device buffer of `weighting`'s ranking factors for `codebook`, made on first use.
+fn scales_for(
+    engine: &GpuEngine,
+    codebook: &GpuCodebook,
+    weighting: AtomWeighting,
+) -> Result<Arc<DeviceBuffer>> {
+    let mut cache = codebook.scales.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some((_, buffer)) = cache.iter().find(|(w, _)| *w == weighting) {
+        return Ok(Arc::clone(buffer));
     }
-
-    /// Records the stage on a frame's descriptors already on the device, in one or more
-    /// chunks (e.g. the BSP stage's, with its status buffers), and returns the pooled code of
-    /// all their used rows (and, with `write_codes`, every row's k (atom, weight bits) pairs
-    /// in chunk order, `NO_ATOM = u32::MAX` pairs for unused rows), filled once `rec` has run.
-    pub(crate) fn record_llc_encode(
-        &self,
-        rec: &mut Recording<'_>,
-        codebook: &GpuCodebook,
-        params: &CheckedLlcParams,
-        chunks: &[DeviceDescriptors<'_>],
-        write_codes: bool,
-    ) -> Result<LlcBuffers> {
-        check_neighbours(params, codebook)?;
-        for chunk in chunks {
-            check_device_descriptors(chunk, codebook.dim, "GPU LLC")?;
-        }
-        let k = params.neighbours();
-        let rows: usize = chunks.iter().map(|c| c.n).sum();
-        let blocks: usize = chunks.iter().map(|c| c.n.div_ceil(WORKGROUP_SIZE)).sum();
-        if rows >= u32::MAX as usize / k || blocks >= u32::MAX as usize / codebook.k {
-            return Err(Error::limits(format!("GPU LLC: {rows} descriptors are too many")));
-        }
-        let partials = self.storage((blocks.max(1) * codebook.k * 4) as u64)?;
-        let pooled = self.storage((codebook.k * 4) as u64)?;
-        let codes =
-            if write_codes { Some(self.storage((rows.max(1) * k * 8) as u64)?) } else { None };
-        // Placeholder bindings for what is not wanted (the shader never touches them); two, as
-        // one buffer cannot be bound both read-write and read-only in a dispatch.
-        let no_codes = self.storage(8)?;
-        let no_status = self.storage(4)?;
-        let codes_binding = codes.as_ref().unwrap_or(&no_codes);
-        let scales = self.scales_for(codebook, params.weighting())?;
-        let encode = self.pipeline(&SHADER, "encode")?;
-        let mut block = LlcParamsBlock {
-            n: 0,
-            dim: codebook.dim as u32,
-            atoms: codebook.k as u32,
-            neighbours: k as u32,
-            row_stride: 0,
-            blocks: blocks as u32,
-            write_codes: write_codes as u32,
-            beta: params.beta() as f32,
-            one: 1.0,
-            block_offset: 0,
-            row_offset: 0,
-            use_status: 0,
-        };
-        for chunk in chunks.iter().filter(|c| c.n > 0) {
-            let [groups_x, groups_y, row_stride] = self.linear_dispatch(chunk.n, WORKGROUP_SIZE);
-            block.n = chunk.n as u32;
-            block.row_stride = row_stride;
-            block.use_status = chunk.status.is_some() as u32;
-            let bindings = [
-                &partials,
-                &pooled,
-                &codebook.atoms,
-                scales.as_ref(),
-                chunk.descriptors,
-                codes_binding,
-                chunk.status.unwrap_or(&no_status),
-            ];
-            rec.dispatch(&encode, Some(&block), &bindings, [groups_x, groups_y, 1])?;
-            block.block_offset += chunk.n.div_ceil(WORKGROUP_SIZE) as u32;
-            block.row_offset += chunk.n as u32;
-        }
-        let pool = self.pipeline(&SHADER, "pool")?;
-        rec.dispatch(&pool, Some(&block), &[&partials, &pooled], [1, 1, 1])?;
-        Ok(LlcBuffers { pooled, codes, _scratch: vec![partials, no_codes, no_status] })
-    }
-
-    /// The device buffer of `weighting`'s ranking factors for `codebook`, made on first use.
-    fn scales_for(
-        &self,
-        codebook: &GpuCodebook,
-        weighting: AtomWeighting,
-    ) -> Result<Arc<DeviceBuffer>> {
-        let mut cache = codebook.scales.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        if let Some((_, buffer)) = cache.iter().find(|(w, _)| *w == weighting) {
-            return Ok(Arc::clone(buffer));
-        }
-        let scales: Vec<f32> =
-            weighting.selection_scales(&codebook.populations).iter().map(|&s| s as f32).collect();
-        let buffer = Arc::new(self.upload(&scales)?);
-        cache.push((weighting, Arc::clone(&buffer)));
-        Ok(buffer)
-    }
+    let scales: Vec<f32> =
+        weighting.selection_scales(&codebook.populations).iter().map(|&s| s as f32).collect();
+    let buffer = Arc::new(engine.upload(&scales)?);
+    cache.push((weighting, Arc::clone(&buffer)));
+    Ok(buffer)
 }
 
 fn check_neighbours(params: &CheckedLlcParams, codebook: &GpuCodebook) -> Result<()> {
@@ -329,7 +327,7 @@ mod tests {
         let Some(engine) = crate::gpu::engine_for_tests() else { return };
         let dim = 25;
         let codebook = Codebook::new(dim, values(32 * dim, 1), (1..=32).collect()).unwrap();
-        let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+        let gpu_codebook = upload_codebook(&engine, &codebook).unwrap();
         let params = LlcParams::new().check().unwrap();
         let mut kept = Vec::new();
         let mut uploads = Vec::new();
@@ -350,9 +348,10 @@ mod tests {
             .map(|(d, s, n)| DeviceDescriptors { descriptors: d, n: *n, status: Some(s) })
             .collect();
         let mut rec = engine.record("test");
-        let llc =
-            engine.record_llc_encode(&mut rec, &gpu_codebook, &params, &chunks, false).unwrap();
-        let bof = engine.record_bof_encode(&mut rec, &gpu_codebook, &chunks, BofNorm::L1).unwrap();
+        let llc = record_encode(&engine, &mut rec, &gpu_codebook, &params, &chunks, false).unwrap();
+        let bof =
+            crate::gpu::bof::record_encode(&engine, &mut rec, &gpu_codebook, &chunks, BofNorm::L1)
+                .unwrap();
         let (p, c) = (rec.read(&llc.pooled).unwrap(), rec.read(&bof.counts).unwrap());
         let back = rec.finish().unwrap();
         let cpu = llc_encode(&params, &codebook, &kept).unwrap();

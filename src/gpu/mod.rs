@@ -1,29 +1,34 @@
 //! GPU engine: the stages of `kernels_ref` as wgpu compute shaders (`shaders/*.wgsl`), each
 //! tested against its CPU twin in tests/gpu_conformance/.
 //!
+//! The API is flat: [`GpuEngine`] (in `engine.rs`) owns the device, pipelines and buffers,
+//! and each stage is free functions in its module, named alike: `run` (or the stage's own
+//! verb) on host data, `record*` into a caller's recording, e.g. [`shape_index::run`] and
+//! `shape_index::record_in`. No stage adds methods to the engine (a test checks).
+//!
 //! Runs on any Vulkan adapter wgpu finds, lavapipe (Mesa's CPU driver) included. Stages take
 //! and return [`DeviceBuffer`]s recorded into one command buffer, so a frame's maps stay on
 //! the device between stages and only features come back. The whole frame on the engine is
 //! the GPU executor in `src/features/gpu.rs`.
 
-mod bof;
-mod bsp;
-mod bspline_surface;
+pub mod bof;
+pub mod bsp;
+pub mod bspline_surface;
 mod buffers;
-mod contours;
-mod distance_transform;
+pub mod contours;
+pub mod distance_transform;
 mod engine;
-mod finddd;
-mod height_map;
+pub mod finddd;
+pub mod height_map;
 mod host;
-mod lbp;
-mod llc;
-mod majority_filter;
-mod pyramid;
-mod ridges;
-mod shape_index;
-mod svm_kernel;
-mod thinning;
+pub mod lbp;
+pub mod llc;
+pub mod majority_filter;
+pub mod pyramid;
+pub mod ridges;
+pub mod shape_index;
+pub mod svm_kernel;
+pub mod thinning;
 #[cfg(test)]
 mod wgsl_layout;
 
@@ -55,5 +60,28 @@ pub fn engine_for_tests() -> Option<GpuEngine> {
             "no GPU adapter ({e}): install mesa-vulkan-drivers (lavapipe), or set \
              CLOTHSORT_SKIP_GPU_TESTS=1 to skip the GPU tests on purpose"
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The engine's methods live in `engine.rs` alone; a stage is its module's functions.
+    #[test]
+    fn no_stage_adds_methods_to_the_engine() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/gpu");
+        let mut offenders = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let text = std::fs::read_to_string(&path).unwrap();
+            if name != "engine.rs"
+                && text.lines().any(|l| l.trim_start().starts_with("impl GpuEngine"))
+            {
+                offenders.push(name);
+            }
+        }
+        assert!(offenders.is_empty(), "impl GpuEngine outside engine.rs: {offenders:?}");
+        let engine = std::fs::read_to_string(dir.join("engine.rs")).unwrap();
+        assert!(engine.contains("impl GpuEngine"), "the check reads the sources");
     }
 }

@@ -32,144 +32,139 @@ super::wgsl_layout::wgsl_layout_test!(params_layout: SHADER, "params", RidgeShad
     pixel_count, row_stride, class_bits, level_count, thresholds,
 });
 
-impl GpuEngine {
-    /// `kernels_ref::ridges::ridge_candidates`: garment pixels whose (filtered) shape-index
-    /// class is one of `p.classes`. Identical to the CPU.
-    pub fn ridge_candidates(
-        &self,
-        classes: &Grid<u8>,
-        garment: &Mask,
-        p: &RidgeParams,
-    ) -> Result<Mask> {
-        check_params(p)?;
-        if !classes.same_shape(garment) {
+/// `kernels_ref::ridges::ridge_candidates`: garment pixels whose (filtered) shape-index
+/// class is one of `p.classes`. Identical to the CPU.
+pub fn candidates(
+    engine: &GpuEngine,
+    classes: &Grid<u8>,
+    garment: &Mask,
+    p: &RidgeParams,
+) -> Result<Mask> {
+    check_params(p)?;
+    if !classes.same_shape(garment) {
+        return Err(Error::input(format!(
+            "class map is {}x{} but the garment mask is {}x{}",
+            classes.width(),
+            classes.height(),
+            garment.width(),
+            garment.height()
+        )));
+    }
+    let pixels = classes.len();
+    if pixels == 0 {
+        return Ok(garment.clone());
+    }
+    let classes_u32 = to_words(classes.data());
+    let classes_buffer = engine.upload(&classes_u32)?;
+    let garment_buffer = engine.upload(&to_words(garment.data()))?;
+    let mut rec = engine.record("ridge_candidates");
+    let out = record_candidates(engine, &mut rec, &classes_buffer, &garment_buffer, pixels, p)?;
+    let k = rec.read(&out)?;
+    let back = rec.finish()?;
+    Ok(mask_from_words(classes.width(), classes.height(), &back.u32(k)))
+}
+
+/// `kernels_ref::ridges::ridges`: `k2_levels[l]` thresholded at `p.thresholds[l]`, OR-ed,
+/// kept on `candidates`, thinned. Identical to the CPU.
+///
+/// There may be fewer levels than thresholds (a level too coarse for the image is
+/// dropped, as `coarse_level_k2` does), but not more: extra levels, which the CPU would
+/// ignore, are refused as an input error.
+pub fn run(
+    engine: &GpuEngine,
+    k2_levels: &[Grid<f32>],
+    candidates: &Mask,
+    p: &RidgeParams,
+) -> Result<Mask> {
+    check_params(p)?;
+    check_levels(k2_levels.len(), p)?;
+    let (width, height) = (candidates.width(), candidates.height());
+    for (l, k2) in k2_levels.iter().enumerate() {
+        if !k2.same_shape(candidates) {
             return Err(Error::input(format!(
-                "class map is {}x{} but the garment mask is {}x{}",
-                classes.width(),
-                classes.height(),
-                garment.width(),
-                garment.height()
+                "k2 level {l} is {}x{} but the candidates are {width}x{height}",
+                k2.width(),
+                k2.height()
             )));
         }
-        let pixels = classes.len();
-        if pixels == 0 {
-            return Ok(garment.clone());
-        }
-        let classes_u32 = to_words(classes.data());
-        let classes_buffer = self.upload(&classes_u32)?;
-        let garment_buffer = self.upload(&to_words(garment.data()))?;
-        let mut rec = self.record("ridge_candidates");
-        let out =
-            self.record_ridge_candidates(&mut rec, &classes_buffer, &garment_buffer, pixels, p)?;
-        let k = rec.read(&out)?;
-        let back = rec.finish()?;
-        Ok(mask_from_words(classes.width(), classes.height(), &back.u32(k)))
     }
+    if candidates.is_empty() {
+        return Ok(candidates.clone());
+    }
+    let pixels = candidates.len();
+    let levels = k2_levels.iter().map(|k2| engine.upload(k2.data())).collect::<Result<Vec<_>>>()?;
+    let level_refs: Vec<&DeviceBuffer> = levels.iter().collect();
+    let candidates_buffer = engine.upload(&to_words(candidates.data()))?;
+    let mut rec = engine.record("ridges");
+    let strong = record_strong(engine, &mut rec, &level_refs, &candidates_buffer, pixels, p)?;
+    Ok(super::thinning::on_device(engine, rec, &strong, width, height, false)?.mask)
+}
 
-    /// `kernels_ref::ridges::ridges`: `k2_levels[l]` thresholded at `p.thresholds[l]`, OR-ed,
-    /// kept on `candidates`, thinned. Identical to the CPU.
-    ///
-    /// There may be fewer levels than thresholds (a level too coarse for the image is
-    /// dropped, as `coarse_level_k2` does), but not more: extra levels, which the CPU would
-    /// ignore, are refused as an input error.
-    pub fn ridges(
-        &self,
-        k2_levels: &[Grid<f32>],
-        candidates: &Mask,
-        p: &RidgeParams,
-    ) -> Result<Mask> {
-        check_params(p)?;
-        check_levels(k2_levels.len(), p)?;
-        let (width, height) = (candidates.width(), candidates.height());
-        for (l, k2) in k2_levels.iter().enumerate() {
-            if !k2.same_shape(candidates) {
-                return Err(Error::input(format!(
-                    "k2 level {l} is {}x{} but the candidates are {width}x{height}",
-                    k2.width(),
-                    k2.height()
-                )));
-            }
-        }
-        if candidates.is_empty() {
-            return Ok(candidates.clone());
-        }
-        let pixels = candidates.len();
-        let levels =
-            k2_levels.iter().map(|k2| self.upload(k2.data())).collect::<Result<Vec<_>>>()?;
-        let level_refs: Vec<&DeviceBuffer> = levels.iter().collect();
-        let candidates_buffer = self.upload(&to_words(candidates.data()))?;
-        let mut rec = self.record("ridges");
-        let strong =
-            self.record_strong_ridges(&mut rec, &level_refs, &candidates_buffer, pixels, p)?;
-        Ok(self.thin_device(rec, &strong, width, height, false)?.mask)
-    }
+/// Records `ridge_candidates` on the device: `classes` (u32 class per pixel) and
+/// `garment` (u32 mask), `pixels` values each; returns the u32 candidate mask.
+pub(crate) fn record_candidates(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    classes: &DeviceBuffer,
+    garment: &DeviceBuffer,
+    pixels: usize,
+    p: &RidgeParams,
+) -> Result<DeviceBuffer> {
+    check_params(p)?;
+    check_buffer("class map", classes, pixels)?;
+    check_buffer("garment mask", garment, pixels)?;
+    let pipeline = engine.pipeline(&SHADER, "candidates_pass")?;
+    let out = engine.storage(pixels as u64 * 4)?;
+    let [groups_x, groups_y, row_stride] = engine.linear_dispatch(pixels, WORKGROUP_SIZE);
+    let params = RidgeShaderParams {
+        pixel_count: pixels as u32,
+        row_stride,
+        class_bits: p.classes.iter().fold(0, |bits, &c| bits | 1 << c),
+        level_count: 0,
+        thresholds: [0; 8],
+    };
+    rec.dispatch(&pipeline, Some(&params), &[classes, garment, &out], [groups_x, groups_y, 1])?;
+    Ok(out)
+}
 
-    /// Records `ridge_candidates` on the device: `classes` (u32 class per pixel) and
-    /// `garment` (u32 mask), `pixels` values each; returns the u32 candidate mask.
-    pub(crate) fn record_ridge_candidates(
-        &self,
-        rec: &mut Recording<'_>,
-        classes: &DeviceBuffer,
-        garment: &DeviceBuffer,
-        pixels: usize,
-        p: &RidgeParams,
-    ) -> Result<DeviceBuffer> {
-        check_params(p)?;
-        check_buffer("class map", classes, pixels)?;
-        check_buffer("garment mask", garment, pixels)?;
-        let pipeline = self.pipeline(&SHADER, "candidates_pass")?;
-        let out = self.storage(pixels as u64 * 4)?;
-        let [groups_x, groups_y, row_stride] = self.linear_dispatch(pixels, WORKGROUP_SIZE);
-        let params = RidgeShaderParams {
-            pixel_count: pixels as u32,
-            row_stride,
-            class_bits: p.classes.iter().fold(0, |bits, &c| bits | 1 << c),
-            level_count: 0,
-            thresholds: [0; 8],
-        };
-        rec.dispatch(&pipeline, Some(&params), &[classes, garment, &out], [groups_x, groups_y, 1])?;
-        Ok(out)
+/// Records the multi-scale thresholds on the device: pixels of `candidates` (u32 mask)
+/// where some `k2_levels[l]` (f32, NaN = not evaluated) is a strong ridge at
+/// `p.thresholds[l]`; returns the u32 mask before thinning. Up to `p.thresholds.len()`
+/// levels, `pixels` values each.
+pub(crate) fn record_strong(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    k2_levels: &[&DeviceBuffer],
+    candidates: &DeviceBuffer,
+    pixels: usize,
+    p: &RidgeParams,
+) -> Result<DeviceBuffer> {
+    check_params(p)?;
+    check_levels(k2_levels.len(), p)?;
+    check_buffer("candidate mask", candidates, pixels)?;
+    for (l, k2) in k2_levels.iter().enumerate() {
+        check_buffer(&format!("k2 level {l}"), k2, pixels)?;
     }
-
-    /// Records the multi-scale thresholds on the device: pixels of `candidates` (u32 mask)
-    /// where some `k2_levels[l]` (f32, NaN = not evaluated) is a strong ridge at
-    /// `p.thresholds[l]`; returns the u32 mask before thinning. Up to `p.thresholds.len()`
-    /// levels, `pixels` values each.
-    pub(crate) fn record_strong_ridges(
-        &self,
-        rec: &mut Recording<'_>,
-        k2_levels: &[&DeviceBuffer],
-        candidates: &DeviceBuffer,
-        pixels: usize,
-        p: &RidgeParams,
-    ) -> Result<DeviceBuffer> {
-        check_params(p)?;
-        check_levels(k2_levels.len(), p)?;
-        check_buffer("candidate mask", candidates, pixels)?;
-        for (l, k2) in k2_levels.iter().enumerate() {
-            check_buffer(&format!("k2 level {l}"), k2, pixels)?;
-        }
-        let pipeline = self.pipeline(&SHADER, "strong_ridges")?;
-        let out = self.storage(pixels as u64 * 4)?;
-        let [groups_x, groups_y, row_stride] = self.linear_dispatch(pixels, WORKGROUP_SIZE);
-        let mut thresholds = [0u32; 8];
-        for (slot, &t) in thresholds.iter_mut().zip(&p.thresholds) {
-            *slot = f32_floor_bound(t).to_bits();
-        }
-        let params = RidgeShaderParams {
-            pixel_count: pixels as u32,
-            row_stride,
-            class_bits: 0,
-            level_count: k2_levels.len() as u32,
-            thresholds,
-        };
-        // Unused level bindings get the candidates (any buffer long enough; never read).
-        let mut bindings = vec![candidates];
-        bindings.extend((0..MAX_LEVELS).map(|l| k2_levels.get(l).copied().unwrap_or(candidates)));
-        bindings.push(&out);
-        rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
-        Ok(out)
+    let pipeline = engine.pipeline(&SHADER, "strong_ridges")?;
+    let out = engine.storage(pixels as u64 * 4)?;
+    let [groups_x, groups_y, row_stride] = engine.linear_dispatch(pixels, WORKGROUP_SIZE);
+    let mut thresholds = [0u32; 8];
+    for (slot, &t) in thresholds.iter_mut().zip(&p.thresholds) {
+        *slot = f32_floor_bound(t).to_bits();
     }
+    let params = RidgeShaderParams {
+        pixel_count: pixels as u32,
+        row_stride,
+        class_bits: 0,
+        level_count: k2_levels.len() as u32,
+        thresholds,
+    };
+    // Unused level bindings get the candidates (any buffer long enough; never read).
+    let mut bindings = vec![candidates];
+    bindings.extend((0..MAX_LEVELS).map(|l| k2_levels.get(l).copied().unwrap_or(candidates)));
+    bindings.push(&out);
+    rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
+    Ok(out)
 }
 
 fn check_params(p: &RidgeParams) -> Result<()> {

@@ -73,97 +73,92 @@ pub(crate) struct ShapeIndexBuffers {
     pub classes: DeviceBuffer,
 }
 
-impl GpuEngine {
-    /// Principal curvatures, shape index and shape classes of every pixel, equal to the CPU
-    /// reference within f32 rounding (k: ~1e-7 relative; S: ~3e-6, mostly atan2; classes
-    /// differ only where S sits on a class edge or |k| on `planar_tolerance`).
-    ///
-    /// Points with both |k1| and |k2| below `planar_tolerance` (1/length unit of the
-    /// derivatives) are planar: no shape index, class 0. Images larger than one storage
-    /// binding are processed in several dispatches.
-    pub fn shape_index(
-        &self,
-        maps: &DerivativeMaps<'_>,
-        planar_tolerance: f64,
-    ) -> Result<ShapeIndexMaps> {
-        let pixel_count = check_derivative_maps(maps)?;
-        check_planar_tolerance(planar_tolerance)?;
-        let mut out = ShapeIndexMaps {
-            width: maps.width,
-            height: maps.height,
-            k1: Vec::with_capacity(pixel_count),
-            k2: Vec::with_capacity(pixel_count),
-            shape_index: Vec::with_capacity(pixel_count),
-            classes: Vec::with_capacity(pixel_count),
-        };
-        let inputs = [maps.zx, maps.zy, maps.zxx, maps.zxy, maps.zyy];
-        for start in (0..pixel_count).step_by(self.max_chunk_pixels.max(1)) {
-            let end = (start + self.max_chunk_pixels).min(pixel_count);
-            let uploaded = inputs
-                .iter()
-                .map(|map| self.upload(&map[start..end]))
-                .collect::<Result<Vec<_>>>()?;
-            let derivatives: [&DeviceBuffer; 5] = std::array::from_fn(|k| &uploaded[k]);
-            let mut rec = self.record("shape_index");
-            let result =
-                self.record_shape_index(&mut rec, derivatives, end - start, planar_tolerance)?;
-            let reads = [&result.k1, &result.k2, &result.shape_index, &result.classes]
-                .map(|buffer| rec.read(buffer));
-            let back = rec.finish()?;
-            let [k1, k2, s, classes] = reads;
-            out.k1.extend(back.f32(k1?));
-            out.k2.extend(back.f32(k2?));
-            out.shape_index.extend(back.f32(s?));
-            out.classes.extend(back.u32(classes?).into_iter().map(|c| c as u8));
-        }
-        Ok(out)
+/// Principal curvatures, shape index and shape classes of every pixel, equal to the CPU
+/// reference within f32 rounding (k: ~1e-7 relative; S: ~3e-6, mostly atan2; classes
+/// differ only where S sits on a class edge or |k| on `planar_tolerance`).
+///
+/// Points with both |k1| and |k2| below `planar_tolerance` (1/length unit of the
+/// derivatives) are planar: no shape index, class 0. Images larger than one storage
+/// binding are processed in several dispatches.
+pub fn run(
+    engine: &GpuEngine,
+    maps: &DerivativeMaps<'_>,
+    planar_tolerance: f64,
+) -> Result<ShapeIndexMaps> {
+    let pixel_count = check_derivative_maps(maps)?;
+    check_planar_tolerance(planar_tolerance)?;
+    let mut out = ShapeIndexMaps {
+        width: maps.width,
+        height: maps.height,
+        k1: Vec::with_capacity(pixel_count),
+        k2: Vec::with_capacity(pixel_count),
+        shape_index: Vec::with_capacity(pixel_count),
+        classes: Vec::with_capacity(pixel_count),
+    };
+    let inputs = [maps.zx, maps.zy, maps.zxx, maps.zxy, maps.zyy];
+    for start in (0..pixel_count).step_by(engine.max_chunk_pixels.max(1)) {
+        let end = (start + engine.max_chunk_pixels).min(pixel_count);
+        let uploaded =
+            inputs.iter().map(|map| engine.upload(&map[start..end])).collect::<Result<Vec<_>>>()?;
+        let derivatives: [&DeviceBuffer; 5] = std::array::from_fn(|k| &uploaded[k]);
+        let mut rec = engine.record("shape_index");
+        let result = record(engine, &mut rec, derivatives, end - start, planar_tolerance)?;
+        let reads = [&result.k1, &result.k2, &result.shape_index, &result.classes]
+            .map(|buffer| rec.read(buffer));
+        let back = rec.finish()?;
+        let [k1, k2, s, classes] = reads;
+        out.k1.extend(back.f32(k1?));
+        out.k2.extend(back.f32(k2?));
+        out.shape_index.extend(back.f32(s?));
+        out.classes.extend(back.u32(classes?).into_iter().map(|c| c as u8));
     }
+    Ok(out)
+}
 
-    /// Records the stage on derivative maps already on the device (`zx, zy, zxx, zxy, zyy`,
-    /// `pixels` f32 each) and returns its output buffers, filled once `rec` has run.
-    pub(crate) fn record_shape_index(
-        &self,
-        rec: &mut Recording<'_>,
-        derivatives: [&DeviceBuffer; 5],
-        pixels: usize,
-        planar_tolerance: f64,
-    ) -> Result<ShapeIndexBuffers> {
-        self.record_shape_index_in(rec, derivatives, None, pixels, planar_tolerance)
-    }
+/// Records the stage on derivative maps already on the device (`zx, zy, zxx, zxy, zyy`,
+/// `pixels` f32 each) and returns its output buffers, filled once `rec` has run.
+pub(crate) fn record(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    derivatives: [&DeviceBuffer; 5],
+    pixels: usize,
+    planar_tolerance: f64,
+) -> Result<ShapeIndexBuffers> {
+    record_in(engine, rec, derivatives, None, pixels, planar_tolerance)
+}
 
-    /// [`Self::record_shape_index`] inside `region` (u32 mask; 0 = outside, NaN / class 0
-    /// there), or everywhere when `None`.
-    pub(crate) fn record_shape_index_in(
-        &self,
-        rec: &mut Recording<'_>,
-        derivatives: [&DeviceBuffer; 5],
-        region: Option<&DeviceBuffer>,
-        pixels: usize,
-        planar_tolerance: f64,
-    ) -> Result<ShapeIndexBuffers> {
-        check_planar_tolerance(planar_tolerance)?;
-        let entry = if region.is_some() { "main_in_region" } else { "main" };
-        let pipeline = self.pipeline(&SHADER, entry)?;
-        let bytes = (pixels * 4) as u64;
-        let out = ShapeIndexBuffers {
-            k1: self.storage(bytes)?,
-            k2: self.storage(bytes)?,
-            shape_index: self.storage(bytes)?,
-            classes: self.storage(bytes)?,
-        };
-        let [groups_x, groups_y, row_stride] = self.linear_dispatch(pixels, WORKGROUP_SIZE);
-        let params = ShapeIndexParams {
-            pixel_count: pixels as u32,
-            row_stride,
-            planar_tolerance: f32_strict_bound(planar_tolerance),
-            padding: 0,
-        };
-        let mut bindings = derivatives.to_vec();
-        bindings.extend([&out.k1, &out.k2, &out.shape_index, &out.classes]);
-        bindings.extend(region);
-        rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
-        Ok(out)
-    }
+/// [`record`] inside `region` (u32 mask; 0 = outside, NaN / class 0
+/// there), or everywhere when `None`.
+pub(crate) fn record_in(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    derivatives: [&DeviceBuffer; 5],
+    region: Option<&DeviceBuffer>,
+    pixels: usize,
+    planar_tolerance: f64,
+) -> Result<ShapeIndexBuffers> {
+    check_planar_tolerance(planar_tolerance)?;
+    let entry = if region.is_some() { "main_in_region" } else { "main" };
+    let pipeline = engine.pipeline(&SHADER, entry)?;
+    let bytes = (pixels * 4) as u64;
+    let out = ShapeIndexBuffers {
+        k1: engine.storage(bytes)?,
+        k2: engine.storage(bytes)?,
+        shape_index: engine.storage(bytes)?,
+        classes: engine.storage(bytes)?,
+    };
+    let [groups_x, groups_y, row_stride] = engine.linear_dispatch(pixels, WORKGROUP_SIZE);
+    let params = ShapeIndexParams {
+        pixel_count: pixels as u32,
+        row_stride,
+        planar_tolerance: f32_strict_bound(planar_tolerance),
+        padding: 0,
+    };
+    let mut bindings = derivatives.to_vec();
+    bindings.extend([&out.k1, &out.k2, &out.shape_index, &out.classes]);
+    bindings.extend(region);
+    rec.dispatch(&pipeline, Some(&params), &bindings, [groups_x, groups_y, 1])?;
+    Ok(out)
 }
 
 fn check_planar_tolerance(planar_tolerance: f64) -> Result<()> {

@@ -197,158 +197,148 @@ fn check_size(engine: &GpuEngine, width: usize, height: usize) -> Result<usize> 
     Ok(pixels)
 }
 
-impl GpuEngine {
-    /// Thins `mask` to one-pixel-wide 8-connected curves exactly as
-    /// `kernels_ref::thinning::thin` does (identical pixels). Submits internally; only the
-    /// packed mask (1 bit per pixel) travels.
-    pub fn thin(&self, mask: &Mask) -> Result<Mask> {
-        let (width, height) = (mask.width(), mask.height());
-        check_size(self, width, height)?;
-        if mask.is_empty() {
-            return Ok(mask.clone());
-        }
-        let packed = self.upload(&pack(mask))?;
-        let words = self.guo_hall_rounds(self.record("thinning"), &packed, width, height)?;
-        Ok(unpack(&words, width, height))
+/// Thins `mask` to one-pixel-wide 8-connected curves exactly as
+/// `kernels_ref::thinning::thin` does (identical pixels). Submits internally; only the
+/// packed mask (1 bit per pixel) travels.
+pub fn run(engine: &GpuEngine, mask: &Mask) -> Result<Mask> {
+    let (width, height) = (mask.width(), mask.height());
+    check_size(engine, width, height)?;
+    if mask.is_empty() {
+        return Ok(mask.clone());
     }
+    let packed = engine.upload(&pack(mask))?;
+    let words = guo_hall_rounds(engine, engine.record("thinning"), &packed, width, height)?;
+    Ok(unpack(&words, width, height))
+}
 
-    /// Thins the u32 mask (non-zero = set, `width * height` values) already on the device,
-    /// leaving it as it was; returns the result on the host and, when `device_copy`, as a new
-    /// u32 (0/1) mask on the device too.
-    ///
-    /// Submits internally (the host decides when Guo-Hall has converged and runs the
-    /// cleanup): first `rec`, the caller's recording that produces `mask`, with the packing and
-    /// the first Guo-Hall batch appended (so the producing stage costs no extra submission),
-    /// then one submission per further batch of 4, 8, 16... iterations and per cleanup round
-    /// that deleted pixels; each waits for and reads back the counters and the packed mask.
-    /// Reads the caller recorded in `rec` are dropped: record none.
-    pub(crate) fn thin_device<'e>(
-        &'e self,
-        mut rec: Recording<'e>,
-        mask: &DeviceBuffer,
-        width: usize,
-        height: usize,
-        device_copy: bool,
-    ) -> Result<Thinned> {
-        let pixels = check_size(self, width, height)?;
-        if mask.len() != pixels as u64 * 4 {
-            return Err(Error::device(format!(
-                "mask buffer has {} bytes, expected {width} x {height} u32 = {} bytes",
-                mask.len(),
-                pixels * 4
-            )));
-        }
-        if pixels == 0 {
-            rec.submit()?;
-            let device = if device_copy { Some(self.storage(0)?) } else { None };
-            return Ok(Thinned { mask: Mask::new(width, height, false), device });
+/// Thins the u32 mask (non-zero = set, `width * height` values) already on the device,
+/// leaving it as it was; returns the result on the host and, when `device_copy`, as a new
+/// u32 (0/1) mask on the device too.
+///
+/// Submits internally (the host decides when Guo-Hall has converged and runs the
+/// cleanup): first `rec`, the caller's recording that produces `mask`, with the packing and
+/// the first Guo-Hall batch appended (so the producing stage costs no extra submission),
+/// then one submission per further batch of 4, 8, 16... iterations and per cleanup round
+/// that deleted pixels; each waits for and reads back the counters and the packed mask.
+/// Reads the caller recorded in `rec` are dropped: record none.
+pub(crate) fn on_device<'e>(
+    engine: &'e GpuEngine,
+    mut rec: Recording<'e>,
+    mask: &DeviceBuffer,
+    width: usize,
+    height: usize,
+    device_copy: bool,
+) -> Result<Thinned> {
+    let pixels = check_size(engine, width, height)?;
+    if mask.len() != pixels as u64 * 4 {
+        return Err(Error::device(format!(
+            "mask buffer has {} bytes, expected {width} x {height} u32 = {} bytes",
+            mask.len(),
+            pixels * 4
+        )));
+    }
+    if pixels == 0 {
+        rec.submit()?;
+        let device = if device_copy { Some(engine.storage(0)?) } else { None };
+        return Ok(Thinned { mask: Mask::new(width, height, false), device });
+    }
+    let wpr = words_per_row(width);
+    let packed = engine.storage((wpr * height * 4) as u64)?;
+    let pipeline = engine.pipeline(&SHADER, "pack")?;
+    let params = params(width, height, 0, Subiteration::First);
+    rec.dispatch(&pipeline, Some(&params), &[mask, &packed], word_groups(width, height))?;
+    let words = guo_hall_rounds(engine, rec, &packed, width, height)?;
+    let device = if device_copy {
+        // The packed buffer holds the result: unpack it on the device, no upload.
+        let out = engine.storage(pixels as u64 * 4)?;
+        let mut rec = engine.record("thinning unpack");
+        let pipeline = engine.pipeline(&SHADER, "unpack")?;
+        let groups = [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1];
+        rec.dispatch(&pipeline, Some(&params), &[&packed, &out], groups)?;
+        rec.submit()?;
+        Some(out)
+    } else {
+        None
+    };
+    Ok(Thinned { mask: unpack(&words, width, height), device })
+}
+
+/// Guo-Hall and cleanup rounds on the packed mask `packed` (filled once `rec` has run),
+/// as the CPU's outer loop: returns the thinned packed mask, also left in `packed`.
+fn guo_hall_rounds<'e>(
+    engine: &'e GpuEngine,
+    rec: Recording<'e>,
+    packed: &DeviceBuffer,
+    width: usize,
+    height: usize,
+) -> Result<Vec<u32>> {
+    let other = engine.storage(packed.len())?;
+    let mut rec = Some(rec);
+    let mut batch = FIRST_BATCH;
+    loop {
+        let mut words = loop {
+            let mut r = rec.take().unwrap_or_else(|| engine.record("thinning"));
+            let counts = engine.storage((2 * batch * 4) as u64)?;
+            r.clear(&counts);
+            for t in 0..batch {
+                let passes =
+                    [(packed, &other, Subiteration::First), (&other, packed, Subiteration::Second)];
+                for (k, (from, to, sub)) in passes.into_iter().enumerate() {
+                    record_pass(engine, &mut r, from, to, &counts, 2 * t + k, sub, width, height)?;
+                }
+            }
+            let reads = [r.read(&counts)?, r.read(packed)?];
+            let back = r.finish()?;
+            let deleted = back.u32(reads[0]);
+            if deleted.chunks_exact(2).any(|iteration| iteration[0] + iteration[1] == 0) {
+                break back.u32(reads[1]);
+            }
+            batch = (batch * 2).min(MAX_BATCH);
+        };
+        let mut blocks = blocks_of(&words, width, height);
+        let removed = cleanup_blocks(&mut blocks, width);
+        // The CPU stops once a cleanup deletes nothing (with blocks it always deletes).
+        if removed.is_empty() {
+            return Ok(words);
         }
         let wpr = words_per_row(width);
-        let packed = self.storage((wpr * height * 4) as u64)?;
-        let pipeline = self.pipeline(&SHADER, "pack")?;
-        let params = self.params(width, height, 0, Subiteration::First);
-        rec.dispatch(&pipeline, Some(&params), &[mask, &packed], word_groups(width, height))?;
-        let words = self.guo_hall_rounds(rec, &packed, width, height)?;
-        let device = if device_copy {
-            // The packed buffer holds the result: unpack it on the device, no upload.
-            let out = self.storage(pixels as u64 * 4)?;
-            let mut rec = self.record("thinning unpack");
-            let pipeline = self.pipeline(&SHADER, "unpack")?;
-            let groups = [width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32, 1];
-            rec.dispatch(&pipeline, Some(&params), &[&packed, &out], groups)?;
-            rec.submit()?;
-            Some(out)
-        } else {
-            None
-        };
-        Ok(Thinned { mask: unpack(&words, width, height), device })
-    }
-
-    /// Guo-Hall and cleanup rounds on the packed mask `packed` (filled once `rec` has run),
-    /// as the CPU's outer loop: returns the thinned packed mask, also left in `packed`.
-    fn guo_hall_rounds<'e>(
-        &'e self,
-        rec: Recording<'e>,
-        packed: &DeviceBuffer,
-        width: usize,
-        height: usize,
-    ) -> Result<Vec<u32>> {
-        let other = self.storage(packed.len())?;
-        let mut rec = Some(rec);
-        let mut batch = FIRST_BATCH;
-        loop {
-            let mut words = loop {
-                let mut r = rec.take().unwrap_or_else(|| self.record("thinning"));
-                let counts = self.storage((2 * batch * 4) as u64)?;
-                r.clear(&counts);
-                for t in 0..batch {
-                    let passes = [
-                        (packed, &other, Subiteration::First),
-                        (&other, packed, Subiteration::Second),
-                    ];
-                    for (k, (from, to, sub)) in passes.into_iter().enumerate() {
-                        self.record_pass(&mut r, from, to, &counts, 2 * t + k, sub, width, height)?;
-                    }
-                }
-                let reads = [r.read(&counts)?, r.read(packed)?];
-                let back = r.finish()?;
-                let deleted = back.u32(reads[0]);
-                if deleted.chunks_exact(2).any(|iteration| iteration[0] + iteration[1] == 0) {
-                    break back.u32(reads[1]);
-                }
-                batch = (batch * 2).min(MAX_BATCH);
-            };
-            let mut blocks = blocks_of(&words, width, height);
-            let removed = cleanup_blocks(&mut blocks, width);
-            // The CPU stops once a cleanup deletes nothing (with blocks it always deletes).
-            if removed.is_empty() {
-                return Ok(words);
-            }
-            let wpr = words_per_row(width);
-            for &i in &removed {
-                let (x, y) = (i as usize % width, i as usize / width);
-                words[y * wpr + x / 32] &= !(1 << (x % 32));
-            }
-            self.queue.write_buffer(packed.raw(), 0, bytemuck::cast_slice(&words));
-            batch = LATER_ROUND_BATCH;
+        for &i in &removed {
+            let (x, y) = (i as usize % width, i as usize / width);
+            words[y * wpr + x / 32] &= !(1 << (x % 32));
         }
+        engine.queue.write_buffer(packed.raw(), 0, bytemuck::cast_slice(&words));
+        batch = LATER_ROUND_BATCH;
     }
+}
 
-    fn params(
-        &self,
-        width: usize,
-        height: usize,
-        pass_index: usize,
-        sub: Subiteration,
-    ) -> ThinningParams {
-        ThinningParams {
-            width: width as u32,
-            height: height as u32,
-            words_per_row: words_per_row(width) as u32,
-            pass_index: pass_index as u32,
-            subiteration: sub as u32,
-            padding: [0; 3],
-        }
+fn params(width: usize, height: usize, pass_index: usize, sub: Subiteration) -> ThinningParams {
+    ThinningParams {
+        width: width as u32,
+        height: height as u32,
+        words_per_row: words_per_row(width) as u32,
+        pass_index: pass_index as u32,
+        subiteration: sub as u32,
+        padding: [0; 3],
     }
+}
 
-    /// One Guo-Hall subiteration from `from` into `to` (packed), counting deletions in
-    /// `counts[pass_index]`.
-    #[allow(clippy::too_many_arguments)]
-    fn record_pass(
-        &self,
-        rec: &mut Recording<'_>,
-        from: &DeviceBuffer,
-        to: &DeviceBuffer,
-        counts: &DeviceBuffer,
-        pass_index: usize,
-        sub: Subiteration,
-        width: usize,
-        height: usize,
-    ) -> Result<()> {
-        let pipeline = self.pipeline(&SHADER, "guo_hall_pass")?;
-        let params = self.params(width, height, pass_index, sub);
-        rec.dispatch(&pipeline, Some(&params), &[from, to, counts], word_groups(width, height))
-    }
+/// One Guo-Hall subiteration from `from` into `to` (packed), counting deletions in
+/// `counts[pass_index]`.
+#[allow(clippy::too_many_arguments)]
+fn record_pass(
+    engine: &GpuEngine,
+    rec: &mut Recording<'_>,
+    from: &DeviceBuffer,
+    to: &DeviceBuffer,
+    counts: &DeviceBuffer,
+    pass_index: usize,
+    sub: Subiteration,
+    width: usize,
+    height: usize,
+) -> Result<()> {
+    let pipeline = engine.pipeline(&SHADER, "guo_hall_pass")?;
+    let params = params(width, height, pass_index, sub);
+    rec.dispatch(&pipeline, Some(&params), &[from, to, counts], word_groups(width, height))
 }
 
 /// Workgroups covering the packed words of a `width x height` image.

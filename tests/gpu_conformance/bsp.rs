@@ -3,6 +3,7 @@
 use crate::support::{
     assert_maps_close, ctu_depth_maps, engine_or_skip, float_diff, resize_nearest,
 };
+use clothsort::gpu::bsp;
 use clothsort::gpu::{GpuEngine, PatchStatus};
 use kernels_ref::bsp::{
     bsp_descriptors, clamped_cubic_basis, BspDescriptors, BspParams, IncompletePatch,
@@ -81,7 +82,7 @@ fn check(
     r: &Mask,
     p: &BspParams,
 ) -> Comparison {
-    let gpu = engine.bsp_descriptors(h, u, r, p).unwrap();
+    let gpu = bsp::descriptors(engine, h, u, r, p).unwrap();
     let cpu = bsp_descriptors(h, u, r, p);
     compare(name, &gpu, &cpu)
 }
@@ -165,7 +166,7 @@ fn bsp_matches_cpu_on_analytic_surfaces() {
     let full = Mask::new(w, h, true);
     let centres = every(w, h, 9);
     let p = BspParams { patch_size: 35, ..Default::default() };
-    let gpu = |z: &Grid<f32>, u: &Mask| engine.bsp_descriptors(z, u, &centres, &p).unwrap();
+    let gpu = |z: &Grid<f32>, u: &Mask| bsp::descriptors(&engine, z, u, &centres, &p).unwrap();
 
     // A level plane: every control equals the height, nothing is left after centring.
     let level = Grid::new(w, h, 512.25f32);
@@ -216,7 +217,7 @@ fn bsp_matches_cpu_on_analytic_surfaces() {
     let mean = controls.iter().sum::<f64>() / 25.0;
     for (name, usable, weighted) in [("bicubic", &full, 0), ("bicubic with holes", &holes, 1)] {
         check(&engine, name, &embedded, usable, &one, &p);
-        let out = engine.bsp_descriptors(&embedded, usable, &one, &p).unwrap();
+        let out = bsp::descriptors(&engine, &embedded, usable, &one, &p).unwrap();
         assert_eq!((out.descriptors.len(), out.weighted), (1, weighted), "{name}");
         let err = out.descriptors[0]
             .iter()
@@ -280,7 +281,7 @@ fn bsp_matches_cpu_on_ctu_frames() {
         let c = check(&engine, f.name, &f.height, &f.usable, &f.ridges, &p);
         // Where the decisions differ, how close the GPU was to its thresholds.
         let cpu = bsp_descriptors(&f.height, &f.usable, &f.ridges, &p);
-        let gpu_fits = engine.bsp_patch_fits(&f.height, &f.usable, &cpu.centres, &p).unwrap();
+        let gpu_fits = bsp::patch_fits(&engine, &f.height, &f.usable, &cpu.centres, &p).unwrap();
         let mut worst: Vec<(f32, &clothsort::gpu::PatchFit)> = gpu_fits
             .iter()
             .zip(&cpu.descriptors)
@@ -335,7 +336,7 @@ fn bsp_matches_cpu_on_a_full_frame_and_times_it() {
         let start = Instant::now();
         let mut gpu = BspDescriptors::default();
         for _ in 0..runs {
-            gpu = engine.bsp_descriptors(height, usable, ridge_map, &p).unwrap();
+            gpu = bsp::descriptors(&engine, height, usable, ridge_map, &p).unwrap();
         }
         let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
         let start = Instant::now();
@@ -358,12 +359,10 @@ fn chunked_dispatches_give_the_same_descriptors() {
     let Some(engine) = engine_or_skip() else { return };
     let f = &ctu_frames()[1];
     let p = BspParams { max_patches: 300, ..Default::default() };
-    let whole = engine.bsp_descriptors(&f.height, &f.usable, &f.ridges, &p).unwrap();
+    let whole = bsp::descriptors(&engine, &f.height, &f.usable, &f.ridges, &p).unwrap();
     // 7 patches of 25 controls per dispatch: 43 dispatches, the last one partial.
-    let chunked = engine
-        .with_max_chunk_pixels(7 * 25)
-        .bsp_descriptors(&f.height, &f.usable, &f.ridges, &p)
-        .unwrap();
+    let chunked = engine.with_max_chunk_pixels(7 * 25);
+    let chunked = bsp::descriptors(&chunked, &f.height, &f.usable, &f.ridges, &p).unwrap();
     assert_eq!(whole, chunked);
     assert_eq!(whole.descriptors.len() + whole.skipped, 300);
 }
@@ -377,13 +376,13 @@ fn bad_inputs_are_errors_not_panics() {
     let p = BspParams { patch_size: 11, stride: 1, ..Default::default() };
     // A patch larger than the image: every centre is skipped, as on the CPU.
     let big = BspParams { patch_size: 35, ..p.clone() };
-    let out = engine.bsp_descriptors(&height, &full, &full, &big).unwrap();
+    let out = bsp::descriptors(&engine, &height, &full, &full, &big).unwrap();
     assert_eq!(out, bsp_descriptors(&height, &full, &full, &big));
     assert_eq!((out.descriptors.len(), out.skipped), (0, w * h));
     // Masks of another size.
-    let e = engine.bsp_descriptors(&height, &Mask::new(w, h - 1, true), &full, &p).unwrap_err();
+    let e = bsp::descriptors(&engine, &height, &Mask::new(w, h - 1, true), &full, &p).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
-    let e = engine.bsp_descriptors(&height, &full, &Mask::new(w + 1, h, true), &p).unwrap_err();
+    let e = bsp::descriptors(&engine, &height, &full, &Mask::new(w + 1, h, true), &p).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
     // Invalid parameters.
     for bad in [
@@ -391,17 +390,17 @@ fn bad_inputs_are_errors_not_panics() {
         BspParams { stride: 0, ..p.clone() },
         BspParams { min_valid_fraction: 0.0, ..p.clone() },
     ] {
-        let e = engine.bsp_descriptors(&height, &full, &full, &bad).unwrap_err();
+        let e = bsp::descriptors(&engine, &height, &full, &full, &bad).unwrap_err();
         assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
     }
     // A centre outside the image.
-    let e = engine.bsp_patch_fits(&height, &full, &[(30, 0)], &p).unwrap_err();
+    let e = bsp::patch_fits(&engine, &height, &full, &[(30, 0)], &p).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
     // Empty image and no ridges.
     let empty = Grid::new(0, 0, 0.0f32);
     let none = Mask::new(0, 0, false);
     assert_eq!(
-        engine.bsp_descriptors(&empty, &none, &none, &p).unwrap(),
+        bsp::descriptors(&engine, &empty, &none, &none, &p).unwrap(),
         BspDescriptors::default()
     );
     // Border centres, a window all NaN, and one with too few usable pixels.
@@ -413,8 +412,8 @@ fn bad_inputs_are_errors_not_panics() {
             }
         }
     }
-    let fits =
-        engine.bsp_patch_fits(&holed, &full, &[(0, 0), (5, 10), (12, 10), (20, 10)], &p).unwrap();
+    let fits = bsp::patch_fits(&engine, &holed, &full, &[(0, 0), (5, 10), (12, 10), (20, 10)], &p)
+        .unwrap();
     let status: Vec<_> = fits.iter().map(|f| f.status).collect();
     assert_eq!(status[..3], [PatchStatus::Outside, PatchStatus::TooFew, PatchStatus::TooFew]);
     assert_eq!(status[3], PatchStatus::Complete);

@@ -1,6 +1,7 @@
 //! bspline_surface.wgsl against `BSplineSurface::fit_weighted(..).maps(pixel_mm)`.
 
 use crate::support::{assert_maps_close, ctu_depth_maps, engine_or_skip, resize_nearest};
+use clothsort::gpu::bspline_surface;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps, SurfaceParams};
 use kernels_ref::grid::{Grid, Mask};
@@ -33,7 +34,7 @@ fn check(
     p: &SurfaceParams,
     pixel_mm: f64,
 ) -> SurfaceMaps {
-    let gpu = engine.bspline_surface(z, has, p, pixel_mm).unwrap();
+    let gpu = bspline_surface::fit(engine, z, has, p, pixel_mm).unwrap();
     let cpu = cpu_maps(z, has, p, pixel_mm);
     let (Some(gpu), Some(cpu)) = (gpu, cpu) else { panic!("{name}: one fit is None") };
     let label = format!("{name} {}x{} spacing {}", z.width(), z.height(), p.control_spacing_px);
@@ -145,8 +146,9 @@ fn surface_matches_cpu_on_analytic_surfaces() {
         assert!(err < 1e-4, "{name}: {err}");
     }
     let z = Grid::from_fn(w, h, |x, y| plane(x as f64, y as f64) as f32);
-    let gpu =
-        engine.bspline_surface(&z, &Mask::new(w, h, true), &params(16.0), mm).unwrap().unwrap();
+    let gpu = bspline_surface::fit(&engine, &z, &Mask::new(w, h, true), &params(16.0), mm)
+        .unwrap()
+        .unwrap();
     let slope = gpu.zx.data().iter().map(|&v| (v as f64 - 0.05 / mm).abs()).fold(0.0, f64::max);
     println!("plane: max |gpu zx - exact| {slope:.3e}");
     assert!(slope < 1e-6, "{slope}");
@@ -208,7 +210,7 @@ fn surface_matches_cpu_on_a_full_frame_and_times_it() {
         let runs = 3;
         let start = Instant::now();
         for _ in 0..runs {
-            engine.bspline_surface(z, m, &p, mm).unwrap().unwrap();
+            bspline_surface::fit(&engine, z, m, &p, mm).unwrap().unwrap();
         }
         let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
         let start = Instant::now();
@@ -230,21 +232,25 @@ fn surface_matches_cpu_on_a_full_frame_and_times_it() {
 fn surface_bad_inputs_are_errors_or_none_not_panics() {
     let Some(engine) = engine_or_skip() else { return };
     let (z, has) = random_heights(40, 30, 3);
-    let e = engine.bspline_surface(&z, &Mask::new(40, 29, true), &params(8.0), 1.0).unwrap_err();
+    let e =
+        bspline_surface::fit(&engine, &z, &Mask::new(40, 29, true), &params(8.0), 1.0).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
     for bad in [1.0, f64::NAN] {
-        let e = engine.bspline_surface(&z, &has, &params(bad), 1.0).unwrap_err();
+        let e = bspline_surface::fit(&engine, &z, &has, &params(bad), 1.0).unwrap_err();
         assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
     }
     for bad in [0.0, -1.0, f64::INFINITY] {
-        let e = engine.bspline_surface(&z, &has, &params(8.0), bad).unwrap_err();
+        let e = bspline_surface::fit(&engine, &z, &has, &params(8.0), bad).unwrap_err();
         assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
     }
     // Too small for the spacing: None on both sides (as BSplineSurface's own test has it).
     for (w, h) in [(3, 9), (0, 0), (0, 5), (40, 3)] {
         let (z, m) = (Grid::new(w, h, 1.0f32), Mask::new(w, h, true));
         assert!(cpu_maps(&z, &m, &params(8.0), 1.0).is_none());
-        assert!(engine.bspline_surface(&z, &m, &params(8.0), 1.0).unwrap().is_none(), "{w}x{h}");
+        assert!(
+            bspline_surface::fit(&engine, &z, &m, &params(8.0), 1.0).unwrap().is_none(),
+            "{w}x{h}"
+        );
     }
     // The smallest accepted size, and no data at all (the fill keeps the seed's fit).
     let (z, m) = (Grid::from_fn(5, 5, |x, y| (x * y) as f32), Mask::new(5, 5, false));

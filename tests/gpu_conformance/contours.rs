@@ -3,6 +3,7 @@
 use crate::ridges::{ctu_chains, full_frame_chain, mask_differences};
 use crate::support::{agreement, engine_or_skip};
 use clothsort::error::Error;
+use clothsort::gpu::contours;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceParams};
 use kernels_ref::contours::{contours, laplacian, ContourParams};
@@ -19,7 +20,7 @@ fn check_contours(
     garment: &Mask,
     p: &ContourParams,
 ) -> Mask {
-    let gpu = engine.contours(zxx, zyy, garment, p).unwrap();
+    let gpu = contours::run(engine, zxx, zyy, garment, p).unwrap();
     let cpu = contours(&laplacian(zxx, zyy), garment, p);
     let diff = mask_differences(&gpu, &cpu);
     println!(
@@ -145,7 +146,7 @@ fn contours_match_cpu_on_a_full_frame_and_time_it() {
     let runs = 3;
     let start = Instant::now();
     for _ in 0..runs {
-        engine.contours(&s.zxx, &s.zyy, &chain.garment, &p).unwrap();
+        contours::run(&engine, &s.zxx, &s.zyy, &chain.garment, &p).unwrap();
     }
     let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
     let start = Instant::now();
@@ -166,14 +167,18 @@ fn bad_contour_inputs_are_errors_not_panics() {
     let p = ContourParams::default();
     let (zxx, zyy) = random_derivatives(8, 4, 2e-3, 1);
     let garment = Mask::new(8, 4, true);
-    let e = engine.contours(&zxx, &Grid::new(8, 5, 0.0), &garment, &p).unwrap_err();
+    let e = contours::run(&engine, &zxx, &Grid::new(8, 5, 0.0), &garment, &p).unwrap_err();
     assert!(matches!(e, Error::Input { .. }), "{e}");
-    let e = engine.contours(&zxx, &zyy, &Mask::new(4, 8, true), &p).unwrap_err();
+    let e = contours::run(&engine, &zxx, &zyy, &Mask::new(4, 8, true), &p).unwrap_err();
     assert!(matches!(e, Error::Input { .. }), "{e}");
     for min_contrast in [-1e-3, f64::NAN, f64::INFINITY] {
-        let e = engine.contours(&zxx, &zyy, &garment, &ContourParams { min_contrast }).unwrap_err();
+        let e = contours::run(&engine, &zxx, &zyy, &garment, &ContourParams { min_contrast })
+            .unwrap_err();
         assert!(matches!(e, Error::Parameter { .. }), "{e}");
     }
     let empty = Grid::new(0, 4, 0.0f32);
-    assert_eq!(engine.contours(&empty, &empty, &Mask::new(0, 4, true), &p).unwrap().len(), 0);
+    assert_eq!(
+        contours::run(&engine, &empty, &empty, &Mask::new(0, 4, true), &p).unwrap().len(),
+        0
+    );
 }

@@ -4,6 +4,7 @@
 use crate::ridges::{ctu_chains, full_frame_chain, Chain};
 use crate::support::engine_or_skip;
 use clothsort::error::Error;
+use clothsort::gpu::distance_transform;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::contours::{contours, laplacian, ContourParams};
 use kernels_ref::distance_transform::{nearest_feature, nearest_feature_for};
@@ -16,7 +17,7 @@ use std::time::Instant;
 /// Runs both twins of `nearest_feature_for` and requires every pixel's index to be identical
 /// (not only query pixels: the CPU's values inside the box and u32::MAX outside it too).
 fn check_for(engine: &GpuEngine, name: &str, features: &Mask, queries: &Mask, quiet: bool) {
-    let gpu = engine.nearest_feature_for(features, queries).unwrap();
+    let gpu = distance_transform::nearest_feature_for(engine, features, queries).unwrap();
     let cpu = nearest_feature_for(features, queries);
     assert!(gpu.same_shape(&cpu), "{name}: shape");
     let differ = gpu.data().iter().zip(cpu.data()).filter(|(g, c)| g != c).count();
@@ -38,7 +39,7 @@ fn check_for(engine: &GpuEngine, name: &str, features: &Mask, queries: &Mask, qu
 
 /// Runs both twins of `nearest_feature` (whole image, with dist2).
 fn check_full(engine: &GpuEngine, name: &str, features: &Mask) {
-    let gpu = engine.nearest_feature(features).unwrap();
+    let gpu = distance_transform::nearest_feature(engine, features).unwrap();
     let cpu = nearest_feature(features);
     assert_eq!(gpu.nearest.data(), cpu.nearest.data(), "{name}: nearest");
     assert_eq!(gpu.dist2.data(), cpu.dist2.data(), "{name}: dist2");
@@ -204,7 +205,9 @@ fn nearest_feature_matches_cpu_on_a_full_frame_and_time_it() {
     let (contour, ridge) = tsd_masks(chain);
     check_for(&engine, &chain.name, &contour, &ridge, false);
     let runs = 3;
-    let gpu_ms = time_ms(runs, || engine.nearest_feature_for(&contour, &ridge).unwrap());
+    let gpu_ms = time_ms(runs, || {
+        distance_transform::nearest_feature_for(&engine, &contour, &ridge).unwrap()
+    });
     let cpu_ms = time_ms(runs, || nearest_feature_for(&contour, &ridge));
     println!(
         "timing nearest_feature_for 1632x2464: GPU ({}) {gpu_ms:.1} ms incl. upload and \
@@ -212,7 +215,9 @@ fn nearest_feature_matches_cpu_on_a_full_frame_and_time_it() {
         engine.adapter_name()
     );
     let (contour, ridge) = tsd_masks(&ctu_chains()[0]);
-    let gpu_ms = time_ms(runs, || engine.nearest_feature_for(&contour, &ridge).unwrap());
+    let gpu_ms = time_ms(runs, || {
+        distance_transform::nearest_feature_for(&engine, &contour, &ridge).unwrap()
+    });
     let cpu_ms = time_ms(runs, || nearest_feature_for(&contour, &ridge));
     println!(
         "timing nearest_feature_for 640x480: GPU ({}) {gpu_ms:.1} ms incl. upload and \
@@ -224,23 +229,35 @@ fn nearest_feature_matches_cpu_on_a_full_frame_and_time_it() {
 #[test]
 fn bad_distance_transform_inputs_are_errors_not_panics() {
     let Some(engine) = engine_or_skip() else { return };
-    let e = engine.nearest_feature_for(&Mask::new(8, 4, true), &Mask::new(8, 5, true));
+    let e = distance_transform::nearest_feature_for(
+        &engine,
+        &Mask::new(8, 4, true),
+        &Mask::new(8, 5, true),
+    );
     assert!(matches!(e, Err(Error::Input { .. })), "{e:?}");
-    let e = engine.nearest_feature_for(&Mask::new(8, 4, true), &Mask::new(4, 8, true));
+    let e = distance_transform::nearest_feature_for(
+        &engine,
+        &Mask::new(8, 4, true),
+        &Mask::new(4, 8, true),
+    );
     assert!(matches!(e, Err(Error::Input { .. })), "{e:?}");
     // Empty images give empty results, as on the CPU.
     for (w, h) in [(0, 0), (0, 5), (5, 0)] {
-        let out = engine.nearest_feature_for(&Mask::new(w, h, false), &Mask::new(w, h, false));
+        let out = distance_transform::nearest_feature_for(
+            &engine,
+            &Mask::new(w, h, false),
+            &Mask::new(w, h, false),
+        );
         assert_eq!(out.unwrap(), Grid::new(w, h, u32::MAX));
-        let full = engine.nearest_feature(&Mask::new(w, h, false)).unwrap();
+        let full = distance_transform::nearest_feature(&engine, &Mask::new(w, h, false)).unwrap();
         assert_eq!(full, nearest_feature(&Mask::new(w, h, false)));
     }
     // Too long a side for the shader's exact i32 arithmetic: Limits, not a wrong answer.
-    let e = engine.nearest_feature(&Mask::new(20000, 1, true)).unwrap_err();
+    let e = distance_transform::nearest_feature(&engine, &Mask::new(20000, 1, true)).unwrap_err();
     assert!(matches!(e, Error::Limits { .. }), "{e}");
     if engine.is_software() {
         let m = Mask::new(1, 8193, true);
-        let e = engine.nearest_feature_for(&m, &m).unwrap_err();
+        let e = distance_transform::nearest_feature_for(&engine, &m, &m).unwrap_err();
         assert!(matches!(e, Error::Limits { .. }), "{e}");
     }
 }

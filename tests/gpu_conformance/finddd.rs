@@ -3,6 +3,7 @@
 use crate::support::{ctu_depth_maps, engine_or_skip, float_diff, resize_nearest, FloatDiff};
 use crate::support::{MAP_ABSOLUTE, MAP_RELATIVE};
 use clothsort::error::Error;
+use clothsort::gpu::finddd;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceParams};
 use kernels_ref::finddd::{finddd_descriptors, finddd_regions, FindddParams, FINDDD_BINS};
@@ -22,7 +23,7 @@ struct Slopes {
 
 /// Runs both twins, prints the differences, requires the tolerance and the same regions.
 fn check(engine: &GpuEngine, s: &Slopes, p: &FindddParams) -> Vec<[f32; 208]> {
-    let gpu = engine.finddd_descriptors(&s.zx, &s.zy, &s.garment, p).unwrap();
+    let gpu = finddd::run(engine, &s.zx, &s.zy, &s.garment, p).unwrap();
     let cpu = finddd_descriptors(&s.zx, &s.zy, &s.garment, p);
     assert_eq!(gpu.len(), cpu.len(), "{}: kept regions differ", s.name);
     let d: FloatDiff = float_diff(&gpu.concat(), &cpu.concat());
@@ -170,7 +171,7 @@ fn finddd_matches_cpu_on_a_full_frame_and_times_it() {
     for (s, p) in [(&vga, FindddParams::default()), (&full, FindddParams::robot_head())] {
         check(&engine, s, &p);
         let gpu_ms = time_ms(3, || {
-            engine.finddd_descriptors(&s.zx, &s.zy, &s.garment, &p).unwrap();
+            finddd::run(&engine, &s.zx, &s.zy, &s.garment, &p).unwrap();
         });
         let cpu_ms = time_ms(3, || {
             finddd_descriptors(&s.zx, &s.zy, &s.garment, &p);
@@ -204,7 +205,7 @@ fn chunked_dispatches_and_selection_match() {
     assert!(finddd_regions(&s.garment, &p).contains(&(90, 0)));
     // 50 regions per dispatch: 9 chunks over the 37 x 21 grid, the last one partial.
     let chunked = engine.with_max_chunk_pixels(208 * 50);
-    let parts = chunked.finddd_descriptors(&s.zx, &s.zy, &s.garment, &p).unwrap();
+    let parts = finddd::run(&chunked, &s.zx, &s.zy, &s.garment, &p).unwrap();
     let bits = |v: &[[f32; 208]]| v.concat().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&whole), bits(&parts));
 }
@@ -215,9 +216,9 @@ fn bad_inputs_are_errors_not_panics() {
     let s = random_slopes(50, 40, 5);
     let p = FindddParams::default();
     let short = Grid::new(50, 39, 0.0f32);
-    let e = engine.finddd_descriptors(&short, &s.zy, &s.garment, &p).unwrap_err();
+    let e = finddd::run(&engine, &short, &s.zy, &s.garment, &p).unwrap_err();
     assert!(matches!(e, Error::Input { .. }), "{e}");
-    let e = engine.finddd_descriptors(&s.zx, &s.zy, &Mask::new(49, 40, true), &p).unwrap_err();
+    let e = finddd::run(&engine, &s.zx, &s.zy, &Mask::new(49, 40, true), &p).unwrap_err();
     assert!(matches!(e, Error::Input { .. }), "{e}");
     for bad in [
         FindddParams { cells: 5, ..p.clone() },
@@ -225,14 +226,14 @@ fn bad_inputs_are_errors_not_panics() {
         FindddParams { region_px: 2, ..p.clone() },
         FindddParams { min_garment_fraction: -0.1, ..p.clone() },
     ] {
-        let e = engine.finddd_descriptors(&s.zx, &s.zy, &s.garment, &bad).unwrap_err();
+        let e = finddd::run(&engine, &s.zx, &s.zy, &s.garment, &bad).unwrap_err();
         assert!(matches!(e, Error::Parameter { .. }), "{e}");
     }
     // Smaller than one region, and empty: no descriptors, no error.
     let tiny = random_slopes(42, 60, 6);
-    assert!(engine.finddd_descriptors(&tiny.zx, &tiny.zy, &tiny.garment, &p).unwrap().is_empty());
+    assert!(finddd::run(&engine, &tiny.zx, &tiny.zy, &tiny.garment, &p).unwrap().is_empty());
     let empty = Grid::new(0, 0, 0.0f32);
-    let none = engine.finddd_descriptors(&empty, &empty, &Mask::new(0, 0, true), &p).unwrap();
+    let none = finddd::run(&engine, &empty, &empty, &Mask::new(0, 0, true), &p).unwrap();
     assert!(none.is_empty());
     // One region exactly the image.
     let one = random_slopes(43, 43, 7);

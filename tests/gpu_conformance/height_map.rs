@@ -1,6 +1,7 @@
 //! height_map.wgsl against `kernels_ref::plane::height_above_plane`.
 
 use crate::support::{assert_maps_close, ctu_depth_maps, engine_or_skip, resize_nearest};
+use clothsort::gpu::height_map;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::plane::{fit_table_plane, height_above_plane, Intrinsics, Plane, PlaneParams};
@@ -34,7 +35,7 @@ fn scene(w: usize, h: usize, plane: &Plane, cam: &Intrinsics, lift: f64, seed: u
 }
 
 fn check(engine: &GpuEngine, name: &str, depth: &Grid<f32>, plane: &Plane, cam: &Intrinsics) {
-    let gpu = engine.height_above_plane(depth, plane, cam).unwrap();
+    let gpu = height_map::height_above_plane(engine, depth, plane, cam).unwrap();
     let cpu = height_above_plane(depth, plane, cam);
     assert_eq!((gpu.width(), gpu.height()), (cpu.width(), cpu.height()));
     assert_maps_close(
@@ -88,7 +89,7 @@ fn height_matches_cpu_on_ctu_frames_and_a_full_frame() {
         let runs = 3;
         let start = Instant::now();
         for _ in 0..runs {
-            engine.height_above_plane(depth, &fit.plane, &cam).unwrap();
+            height_map::height_above_plane(&engine, depth, &fit.plane, &cam).unwrap();
         }
         let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
         let start = Instant::now();
@@ -110,16 +111,19 @@ fn height_bad_inputs_are_errors_not_panics() {
     let depth = Grid::new(8, 4, 800.0f32);
     let mut bad = plane([0.0, 0.0, -1.0], 800.0);
     bad.offset = f64::NAN;
-    let e = engine.height_above_plane(&depth, &bad, &cam).unwrap_err();
+    let e = height_map::height_above_plane(&engine, &depth, &bad, &cam).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
     let flat = plane([0.0, 0.0, -1.0], 800.0);
-    let e = engine.height_above_plane(&depth, &flat, &Intrinsics { fx: 0.0, ..cam }).unwrap_err();
+    let e = height_map::height_above_plane(&engine, &depth, &flat, &Intrinsics { fx: 0.0, ..cam })
+        .unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
-    let empty = engine.height_above_plane(&Grid::new(0, 3, 1.0f32), &flat, &cam).unwrap();
+    let empty =
+        height_map::height_above_plane(&engine, &Grid::new(0, 3, 1.0f32), &flat, &cam).unwrap();
     assert!(empty.is_empty());
     // All invalid: all NaN, as on the CPU.
-    let none = engine.height_above_plane(&Grid::new(5, 3, f32::NAN), &flat, &cam).unwrap();
+    let none =
+        height_map::height_above_plane(&engine, &Grid::new(5, 3, f32::NAN), &flat, &cam).unwrap();
     assert!(none.data().iter().all(|h| h.is_nan()));
-    let exact = engine.height_above_plane(&depth, &flat, &cam).unwrap();
+    let exact = height_map::height_above_plane(&engine, &depth, &flat, &cam).unwrap();
     assert!(exact.data().iter().all(|&h| h == 0.0), "{:?}", exact.data());
 }

@@ -9,6 +9,7 @@ use crate::support::{
     analytic_height_maps, ctu_depth_maps, engine_or_skip, l1, resize_nearest, HISTOGRAM_L1,
 };
 use clothsort::error::Error;
+use clothsort::gpu::lbp;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMapParams};
@@ -25,7 +26,7 @@ fn check_features(
     garment: &Mask,
     p: &LbpParams,
 ) -> bool {
-    let gpu = engine.lbp_features(height, garment, p).unwrap();
+    let gpu = lbp::run(engine, height, garment, p).unwrap();
     let cpu = lbp_features(height, garment, p);
     assert_eq!(gpu.len(), cpu.len(), "{name}: descriptor length");
     let d = l1(&gpu, &cpu);
@@ -72,7 +73,7 @@ fn every_code_goes_to_the_cpus_bin() {
             let clear = if code % 3 == 0 { f32::NAN } else { 0.0 };
             g[((1 + dx) as usize, (1 + dy) as usize)] = if set { 2.0 } else { clear };
         }
-        let f = engine.lbp_features(&g, &Mask::new(3, 3, true), &one_level).unwrap();
+        let f = lbp::run(&engine, &g, &Mask::new(3, 3, true), &one_level).unwrap();
         let mut want = vec![0.0f32; LBP_BINS];
         want[lbp_bin(code) as usize] = 1.0;
         assert_eq!(f, want, "code {code:#04x}");
@@ -80,7 +81,7 @@ fn every_code_goes_to_the_cpus_bin() {
     // A NaN centre compares false with everything: code 0, the flat bin.
     let mut g = Grid::new(3, 3, 9.0f32);
     g[(1, 1)] = f32::NAN;
-    let f = engine.lbp_features(&g, &Mask::new(3, 3, true), &one_level).unwrap();
+    let f = lbp::run(&engine, &g, &Mask::new(3, 3, true), &one_level).unwrap();
     assert_eq!(f[56], 1.0);
 }
 
@@ -93,7 +94,7 @@ fn tolerance_codes_are_the_cpus_at_below_and_above_the_tolerance() {
     let g = Grid::from_fn(3, 3, |x, y| rows[y][x]);
     for (t, bin) in [(0.0, 57), (0.125, 57), (0.25, 16), (0.5, 21), (1.0, 56)] {
         let f =
-            engine.lbp_features(&g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, t, 0));
+            lbp::run(&engine, &g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, t, 0));
         let mut want = vec![0.0f32; LBP_BINS];
         want[bin] = 1.0;
         assert_eq!(f.unwrap(), want, "t = {t}");
@@ -104,18 +105,14 @@ fn tolerance_codes_are_the_cpus_at_below_and_above_the_tolerance() {
         let mut g = Grid::new(3, 3, 0.0f32);
         g[(1, 1)] = 1.0;
         g[(2, 1)] = east;
-        let f = engine.lbp_features(
-            &g,
-            &Mask::new(3, 3, true),
-            &tolerant(1, HistogramNorm::L1, 0.1, 0),
-        );
+        let f =
+            lbp::run(&engine, &g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, 0.1, 0));
         assert_eq!(f.unwrap()[bin], 1.0, "east {east}");
     }
     // A NaN centre with a tolerance: still code 0.
     let mut g = Grid::new(3, 3, 9.0f32);
     g[(1, 1)] = f32::NAN;
-    let f =
-        engine.lbp_features(&g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, 0.25, 0));
+    let f = lbp::run(&engine, &g, &Mask::new(3, 3, true), &tolerant(1, HistogramNorm::L1, 0.25, 0));
     assert_eq!(f.unwrap()[56], 1.0);
 }
 
@@ -129,18 +126,18 @@ fn hand_made_histogram() {
     img[(2, 1)] = 9.0;
     let mut mask = Grid::new(5, 4, true);
     let l2 = params(1, HistogramNorm::L2);
-    let f = engine.lbp_features(&img, &mask, &params(1, HistogramNorm::L1)).unwrap();
+    let f = lbp::run(&engine, &img, &mask, &params(1, HistogramNorm::L1)).unwrap();
     for b in [0, 56, 28, 43, 36, 35] {
         assert_eq!(f[b], (1.0f64 / 6.0) as f32, "bin {b}");
     }
     mask[(2, 1)] = false;
     mask[(3, 2)] = false;
-    assert_eq!(engine.lbp_features(&img, &mask, &l2).unwrap(), lbp_features(&img, &mask, &l2));
+    assert_eq!(lbp::run(&engine, &img, &mask, &l2).unwrap(), lbp_features(&img, &mask, &l2));
     // No garment, or no interior: every level stays zero.
-    let none = engine.lbp_features(&img, &Mask::new(5, 4, false), &l2).unwrap();
+    let none = lbp::run(&engine, &img, &Mask::new(5, 4, false), &l2).unwrap();
     assert!(none.iter().all(|&v| v == 0.0));
     for (w, h) in [(0, 0), (2, 2), (1, 7), (7, 2)] {
-        let f = engine.lbp_features(&Grid::new(w, h, 1.0f32), &Mask::new(w, h, true), &l2);
+        let f = lbp::run(&engine, &Grid::new(w, h, 1.0f32), &Mask::new(w, h, true), &l2);
         assert_eq!(f.unwrap(), vec![0.0; LBP_BINS], "{w}x{h}");
     }
 }
@@ -255,7 +252,7 @@ fn lbp_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
         let runs = 3;
         let start = Instant::now();
         for _ in 0..runs {
-            engine.lbp_features(height, garment, &p).unwrap();
+            lbp::run(&engine, height, garment, &p).unwrap();
         }
         let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
         let start = Instant::now();
@@ -275,18 +272,17 @@ fn lbp_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
 fn bad_inputs_are_errors_not_panics() {
     let Some(engine) = engine_or_skip() else { return };
     let height = Grid::new(8, 6, 1.0f32);
-    let e =
-        engine.lbp_features(&height, &Mask::new(6, 8, true), &LbpParams::default()).unwrap_err();
+    let e = lbp::run(&engine, &height, &Mask::new(6, 8, true), &LbpParams::default()).unwrap_err();
     assert!(matches!(e, Error::Input { .. }), "{e}");
     for levels in [0, 9] {
-        let e = engine
-            .lbp_features(&height, &Mask::new(8, 6, true), &params(levels, HistogramNorm::L1))
-            .unwrap_err();
+        let e =
+            lbp::run(&engine, &height, &Mask::new(8, 6, true), &params(levels, HistogramNorm::L1))
+                .unwrap_err();
         assert!(matches!(e, Error::Parameter { .. }), "{e}");
     }
     for (t, first) in [(-0.5, 0), (f32::NAN, 0), (f32::INFINITY, 0), (0.05, 6)] {
         let p = tolerant(3, HistogramNorm::L1, t, first);
-        let e = engine.lbp_features(&height, &Mask::new(8, 6, true), &p).unwrap_err();
+        let e = lbp::run(&engine, &height, &Mask::new(8, 6, true), &p).unwrap_err();
         assert!(matches!(e, Error::Parameter { .. }), "{p:?}: {e}");
     }
 }

@@ -6,6 +6,7 @@ use clothsort::encoding::{
     LlcParams, AUTHORS_CODE_SIGMA,
 };
 use clothsort::error::Error;
+use clothsort::gpu::llc;
 use clothsort::gpu::{GpuCodebook, GpuEngine};
 use kernels_ref::rng::SplitMix64;
 
@@ -57,7 +58,7 @@ fn compare_codes(
     params: &CheckedLlcParams,
     descriptors: &[f32],
 ) -> (f64, f64) {
-    let gpu = engine.llc_codes(gpu_codebook, params, descriptors).unwrap();
+    let gpu = llc::codes(engine, gpu_codebook, params, descriptors).unwrap();
     let rows: Vec<&[f32]> = descriptors.chunks_exact(codebook.dim()).collect();
     assert_eq!(gpu.len(), rows.len());
     let (mut same, mut worst) = (0usize, 0f64);
@@ -85,11 +86,11 @@ fn llc_matches_cpu_on_fitted_codebooks() {
     let Some(engine) = engine_or_skip() else { return };
     for k_atoms in [32, 256, 512] {
         let codebook = fitted_codebook(k_atoms, 25);
-        let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+        let gpu_codebook = llc::upload_codebook(&engine, &codebook).unwrap();
         let frame = blob_descriptors(2000, 25, 11, 100 + k_atoms as u64);
         for (name, weighting) in weightings() {
             let params = LlcParams::new().weighting(weighting).check().unwrap();
-            let gpu = engine.llc_encode(&gpu_codebook, &params, &frame).unwrap();
+            let gpu = llc::encode(&engine, &gpu_codebook, &params, &frame).unwrap();
             let cpu = llc_encode(&params, &codebook, &frame).unwrap();
             let distance = l1(&gpu, &cpu);
             let (same_atoms, coefficient) =
@@ -131,7 +132,7 @@ fn ties_and_duplicated_atoms_follow_the_cpu() {
     populations[30] = populations[3];
     populations[35..40].fill(77);
     let codebook = Codebook::new(dim, atoms.clone(), populations).unwrap();
-    let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+    let gpu_codebook = llc::upload_codebook(&engine, &codebook).unwrap();
     let row = |j: usize| atoms[j * dim..(j + 1) * dim].to_vec();
     let mut frame = Vec::new();
     for j in 0..40 {
@@ -146,7 +147,7 @@ fn ties_and_duplicated_atoms_follow_the_cpu() {
             let params = LlcParams::new().neighbours(k).weighting(weighting).check().unwrap();
             let (same_atoms, coefficient) =
                 compare_codes(&engine, &gpu_codebook, &codebook, &params, &frame);
-            let gpu = engine.llc_encode(&gpu_codebook, &params, &frame).unwrap();
+            let gpu = llc::encode(&engine, &gpu_codebook, &params, &frame).unwrap();
             let cpu = llc_encode(&params, &codebook, &frame).unwrap();
             let distance = l1(&gpu, &cpu);
             println!(
@@ -160,7 +161,7 @@ fn ties_and_duplicated_atoms_follow_the_cpu() {
     }
     // x on atom 7 with k = 5 picks its five copies at distance 0: the uniform code.
     let params = LlcParams::new().weighting(AtomWeighting::None).check().unwrap();
-    let code = &engine.llc_codes(&gpu_codebook, &params, &row(7)).unwrap()[0];
+    let code = &llc::codes(&engine, &gpu_codebook, &params, &row(7)).unwrap()[0];
     assert_eq!(code.atoms, vec![7, 35, 36, 37, 38]);
     assert_eq!(code.coefficients, vec![0.2f32 as f64; 5]);
 }
@@ -169,32 +170,33 @@ fn ties_and_duplicated_atoms_follow_the_cpu() {
 fn frame_without_descriptors_encodes_as_zeros() {
     let Some(engine) = engine_or_skip() else { return };
     let codebook = fitted_codebook(32, 25);
-    let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+    let gpu_codebook = llc::upload_codebook(&engine, &codebook).unwrap();
     let params = LlcParams::new().check().unwrap();
-    assert_eq!(engine.llc_encode(&gpu_codebook, &params, &[]).unwrap(), vec![0.0; 32]);
+    assert_eq!(llc::encode(&engine, &gpu_codebook, &params, &[]).unwrap(), vec![0.0; 32]);
     assert_eq!(llc_encode(&params, &codebook, &[]).unwrap(), vec![0.0; 32]);
-    assert!(engine.llc_codes(&gpu_codebook, &params, &[]).unwrap().is_empty());
+    assert!(llc::codes(&engine, &gpu_codebook, &params, &[]).unwrap().is_empty());
 }
 
 #[test]
 fn llc_bad_inputs_are_errors() {
     let Some(engine) = engine_or_skip() else { return };
     let codebook = fitted_codebook(32, 25);
-    let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+    let gpu_codebook = llc::upload_codebook(&engine, &codebook).unwrap();
     let params = LlcParams::new().check().unwrap();
     let input_err = |r: Result<Vec<f32>, Error>| matches!(r, Err(Error::Input { .. }));
     // 26 values: not a whole number of 25-value descriptors.
-    assert!(input_err(engine.llc_encode(&gpu_codebook, &params, &[0.0; 26])));
+    assert!(input_err(llc::encode(&engine, &gpu_codebook, &params, &[0.0; 26])));
     // A 5-d frame against a 25-d codebook (length not a multiple of 25).
-    assert!(input_err(engine.llc_encode(&gpu_codebook, &params, &[0.0; 5 * 7])));
+    assert!(input_err(llc::encode(&engine, &gpu_codebook, &params, &[0.0; 5 * 7])));
     let mut nan = vec![0.0; 50];
     nan[30] = f32::NAN;
-    assert!(input_err(engine.llc_encode(&gpu_codebook, &params, &nan)));
+    assert!(input_err(llc::encode(&engine, &gpu_codebook, &params, &nan)));
     let param_err = |r: Result<Vec<f32>, Error>| matches!(r, Err(Error::Parameter { .. }));
-    let small = engine.upload_codebook(&Codebook::new(25, vec![0.0; 75], vec![1; 3]).unwrap());
-    assert!(param_err(engine.llc_encode(&small.unwrap(), &params, &[0.0; 25])));
+    let small =
+        llc::upload_codebook(&engine, &Codebook::new(25, vec![0.0; 75], vec![1; 3]).unwrap());
+    assert!(param_err(llc::encode(&engine, &small.unwrap(), &params, &[0.0; 25])));
     let nine = LlcParams::new().neighbours(9).check().unwrap();
-    assert!(param_err(engine.llc_encode(&gpu_codebook, &nine, &[0.0; 25])));
+    assert!(param_err(llc::encode(&engine, &gpu_codebook, &nine, &[0.0; 25])));
 }
 
 /// Frame-sized and dataset-sized inputs (2000 and 20000 descriptors, K = 256): the pooled
@@ -204,11 +206,11 @@ fn llc_bad_inputs_are_errors() {
 fn llc_matches_cpu_on_large_inputs() {
     let Some(engine) = engine_or_skip() else { return };
     let codebook = fitted_codebook(256, 25);
-    let gpu_codebook = engine.upload_codebook(&codebook).unwrap();
+    let gpu_codebook = llc::upload_codebook(&engine, &codebook).unwrap();
     let params = LlcParams::new().check().unwrap();
     for n in [2000, 20000] {
         let frame = blob_descriptors(n, 25, 11, 7);
-        let gpu = engine.llc_encode(&gpu_codebook, &params, &frame).unwrap();
+        let gpu = llc::encode(&engine, &gpu_codebook, &params, &frame).unwrap();
         let cpu = llc_encode(&params, &codebook, &frame).unwrap();
         let distance = l1(&gpu, &cpu);
         assert!(distance <= HISTOGRAM_L1, "n={n}: L1 {distance}");

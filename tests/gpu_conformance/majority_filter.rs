@@ -3,6 +3,7 @@
 //! The filter is an integer stage: every test requires all pixels identical (tolerance 0).
 
 use crate::support::{agreement, ctu_depth_maps, engine_or_skip, l1, HISTOGRAM_L1};
+use clothsort::gpu::majority_filter;
 use clothsort::gpu::{GpuEngine, MAX_MAJORITY_RADIUS};
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceParams};
 use kernels_ref::curvature::{curvature_maps, principal_curvatures};
@@ -18,7 +19,7 @@ use std::time::Instant;
 
 /// Filters on both sides, prints the agreement and requires identical maps.
 fn check_filter(engine: &GpuEngine, name: &str, classes: &Grid<u8>, radius: usize) {
-    let gpu = engine.majority_filter(classes, radius).unwrap();
+    let gpu = majority_filter::run(engine, classes, radius).unwrap();
     let cpu = majority_filter(classes, radius);
     let same = agreement(gpu.data(), cpu.data());
     println!("{name} {}x{} r={radius}: agreement {same}", classes.width(), classes.height());
@@ -27,7 +28,7 @@ fn check_filter(engine: &GpuEngine, name: &str, classes: &Grid<u8>, radius: usiz
 
 /// SI histograms of `classes` inside `garment` on both sides; returns the L1 distance.
 fn check_si_histogram(engine: &GpuEngine, name: &str, classes: &Grid<u8>, garment: &Mask) -> f64 {
-    let gpu = engine.si_histogram(classes, garment).unwrap();
+    let gpu = majority_filter::si_histogram(engine, classes, garment).unwrap();
     let cpu = si_histogram(classes, garment);
     let d = l1(&gpu, &cpu);
     println!("{name}: SI histogram L1 {d:e}, identical {}", gpu == cpu);
@@ -76,7 +77,7 @@ fn bands_give_the_same_map() {
     // 100_000 pixels per band: 156 rows, 4 bands, the last one partial.
     let banded = engine.with_max_chunk_pixels(100_000);
     for radius in [1, 3, 40] {
-        let gpu = banded.majority_filter(&classes, radius).unwrap();
+        let gpu = majority_filter::run(&banded, &classes, radius).unwrap();
         assert_eq!(gpu, majority_filter(&classes, radius), "r={radius}");
     }
 }
@@ -196,9 +197,9 @@ fn majority_filter_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
             check_filter(&engine, name, &classes, radius);
         }
         // The pipeline's histogram: of the filtered classes, inside the garment.
-        let gpu_filtered = engine.majority_filter(&classes, p.majority_radius).unwrap();
+        let gpu_filtered = majority_filter::run(&engine, &classes, p.majority_radius).unwrap();
         let cpu_filtered = filtered_classes(&classes, &p);
-        let gpu = engine.si_histogram(&gpu_filtered, &garment).unwrap();
+        let gpu = majority_filter::si_histogram(&engine, &gpu_filtered, &garment).unwrap();
         let cpu = si_histogram(&cpu_filtered, &garment);
         println!("{name}: pipeline SI histogram L1 {:e}, identical {}", l1(&gpu, &cpu), gpu == cpu);
         assert_eq!(gpu, cpu, "{name}: SI histograms differ");
@@ -214,7 +215,8 @@ fn majority_filter_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
         [("640x480", classes, garment), ("1632x2464", &big_classes, &big_garment)]
     {
         for radius in [p.majority_radius, 64] {
-            let gpu_ms = time_ms(3, || drop(engine.majority_filter(classes, radius).unwrap()));
+            let gpu_ms =
+                time_ms(3, || drop(majority_filter::run(&engine, classes, radius).unwrap()));
             let cpu_ms = time_ms(3, || drop(majority_filter(classes, radius)));
             println!(
                 "timing majority filter {size} r={radius}: GPU ({}) {gpu_ms:.1} ms incl. upload \
@@ -223,7 +225,7 @@ fn majority_filter_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
             );
         }
         let gpu_ms = time_ms(3, || {
-            engine.si_histogram(classes, garment).unwrap();
+            majority_filter::si_histogram(&engine, classes, garment).unwrap();
         });
         let cpu_ms = time_ms(3, || {
             si_histogram(classes, garment);
@@ -251,10 +253,10 @@ fn hand_made_cases() {
     ];
     for (w, h, data, radius, want) in cases {
         let g = Grid::from_vec(w, h, data);
-        assert_eq!(engine.majority_filter(&g, radius).unwrap().data(), &want[..], "{g:?}");
+        assert_eq!(majority_filter::run(&engine, &g, radius).unwrap().data(), &want[..], "{g:?}");
     }
     let tie = Grid::from_vec(3, 3, vec![3, 3, 0, 0, 5, 5, 0, 0, 0]);
-    let out = engine.majority_filter(&tie, 1).unwrap();
+    let out = majority_filter::run(&engine, &tie, 1).unwrap();
     assert_eq!((out[(1, 1)], out[(2, 1)]), (3, 5));
     // Labels >= 16 are outside the contract: like the CPU's release build, they neither vote
     // nor change (the CPU's debug build asserts, so compare with 0 in their place).
@@ -263,7 +265,7 @@ fn hand_made_cases() {
         odd.data_mut()[k] = 16 + (k % 200) as u8;
     }
     let zeroed = odd.map(|&c| if c >= 16 { 0 } else { c });
-    let gpu = engine.majority_filter(&odd, 2).unwrap();
+    let gpu = majority_filter::run(&engine, &odd, 2).unwrap();
     let mut want = majority_filter(&zeroed, 2);
     for (w, &c) in want.data_mut().iter_mut().zip(odd.data()) {
         if c >= 16 {
@@ -274,11 +276,13 @@ fn hand_made_cases() {
     // SI histogram: L2 of the counts of classes 1..9 inside the garment.
     let classes = Grid::from_vec(4, 1, vec![0, 9, 1, 9]);
     let garment = Grid::from_vec(4, 1, vec![true, true, true, false]);
-    let h = engine.si_histogram(&classes, &garment).unwrap();
+    let h = majority_filter::si_histogram(&engine, &classes, &garment).unwrap();
     assert_eq!(h, si_histogram(&classes, &garment));
     let r = std::f32::consts::FRAC_1_SQRT_2;
     assert!((h[0] - r).abs() < 1e-6 && (h[8] - r).abs() < 1e-6);
-    let nothing = engine.si_histogram(&Grid::new(5, 5, 0), &Mask::new(5, 5, true)).unwrap();
+    let nothing =
+        majority_filter::si_histogram(&engine, &Grid::new(5, 5, 0), &Mask::new(5, 5, true))
+            .unwrap();
     assert_eq!(nothing, [0.0; 9]);
 }
 
@@ -286,13 +290,16 @@ fn hand_made_cases() {
 fn bad_inputs_are_errors_not_panics() {
     let Some(engine) = engine_or_skip() else { return };
     let classes = random_classes(8, 5, 9, 0.2, 1);
-    let e = engine.majority_filter(&classes, MAX_MAJORITY_RADIUS + 1).unwrap_err();
+    let e = majority_filter::run(&engine, &classes, MAX_MAJORITY_RADIUS + 1).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
-    let e = engine.si_histogram(&classes, &Mask::new(8, 4, true)).unwrap_err();
+    let e = majority_filter::si_histogram(&engine, &classes, &Mask::new(8, 4, true)).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
     for (w, h) in [(0, 0), (0, 3), (4, 0)] {
         let empty = Grid::new(w, h, 0u8);
-        assert_eq!(engine.majority_filter(&empty, 3).unwrap(), empty);
-        assert_eq!(engine.si_histogram(&empty, &Mask::new(w, h, true)).unwrap(), [0.0; 9]);
+        assert_eq!(majority_filter::run(&engine, &empty, 3).unwrap(), empty);
+        assert_eq!(
+            majority_filter::si_histogram(&engine, &empty, &Mask::new(w, h, true)).unwrap(),
+            [0.0; 9]
+        );
     }
 }

@@ -6,6 +6,7 @@
 use crate::support::{
     analytic_height_maps, assert_maps_close, ctu_depth_maps, engine_or_skip, resize_nearest,
 };
+use clothsort::gpu::pyramid;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMapParams};
@@ -22,7 +23,7 @@ fn bit_mismatches(gpu: &[f32], cpu: &[f32]) -> usize {
 
 /// One reduction on both sides: same size, within tolerance, identical bits.
 fn check_reduce(engine: &GpuEngine, name: &str, src: &Grid<f32>) -> Grid<f32> {
-    let gpu = engine.reduce(src).unwrap();
+    let gpu = pyramid::reduce(engine, src).unwrap();
     let cpu = reduce(src);
     assert_eq!((gpu.width(), gpu.height()), (cpu.width(), cpu.height()), "{name}: size");
     let label = format!("{name} {}x{}", src.width(), src.height());
@@ -87,7 +88,7 @@ fn reduce_mask_matches_cpu() {
         let mask: Mask = Grid::from_fn(w, h, |_, _| rng.next_f64() < 0.6);
         let mut level = mask;
         for _ in 0..3 {
-            let gpu = engine.reduce_mask(&level).unwrap();
+            let gpu = pyramid::reduce_mask(&engine, &level).unwrap();
             let cpu = reduce_mask(&level);
             assert_eq!(gpu, cpu, "{}x{}", level.width(), level.height());
             level = cpu;
@@ -105,7 +106,7 @@ fn reduce_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
         let cam = Intrinsics::default_for(depth.width(), depth.height());
         let hm = height_map(depth, None, &cam, &HeightMapParams::default()).unwrap();
         check_levels(&engine, &format!("{name} height"), &hm.height, 3);
-        assert_eq!(engine.reduce_mask(&hm.garment).unwrap(), reduce_mask(&hm.garment));
+        assert_eq!(pyramid::reduce_mask(&engine, &hm.garment).unwrap(), reduce_mask(&hm.garment));
     }
     let small = &maps[0].1;
     let big = resize_nearest(small, 1632, 2464);
@@ -115,7 +116,7 @@ fn reduce_matches_cpu_on_ctu_frames_and_a_full_frame_and_times_it() {
         let runs = 3;
         let start = Instant::now();
         for _ in 0..runs {
-            engine.reduce(src).unwrap();
+            pyramid::reduce(&engine, src).unwrap();
         }
         let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
         let start = Instant::now();
@@ -136,22 +137,22 @@ fn hand_made_and_degenerate_inputs() {
     let Some(engine) = engine_or_skip() else { return };
     // kernels_ref's unit cases: an impulse and the mirror border.
     let impulse = Grid::from_vec(5, 1, vec![0.0, 0.0, 1.0, 0.0, 0.0]);
-    assert_eq!(engine.reduce(&impulse).unwrap().data(), &[0.125, 0.375, 0.125]);
+    assert_eq!(pyramid::reduce(&engine, &impulse).unwrap().data(), &[0.125, 0.375, 0.125]);
     let edge = Grid::from_vec(3, 1, vec![1.0f32, 2.0, 4.0]);
-    assert_eq!(engine.reduce(&edge).unwrap(), reduce(&edge));
+    assert_eq!(pyramid::reduce(&engine, &edge).unwrap(), reduce(&edge));
     // A constant stays exactly constant; a NaN spreads over its 5x5 footprint only.
     let flat = Grid::new(9, 7, 3.25f32);
-    assert!(engine.reduce(&flat).unwrap().data().iter().all(|&v| v == 3.25));
+    assert!(pyramid::reduce(&engine, &flat).unwrap().data().iter().all(|&v| v == 3.25));
     let mut hole = Grid::new(12, 12, 1.0f32);
     hole[(6, 6)] = f32::NAN;
-    let gpu = engine.reduce(&hole).unwrap();
+    let gpu = pyramid::reduce(&engine, &hole).unwrap();
     assert_eq!(gpu.data().iter().filter(|v| v.is_nan()).count(), 9);
     assert_eq!(bit_mismatches(gpu.data(), reduce(&hole).data()), 0);
     // Empty inputs give empty outputs of the CPU's shape.
     for (w, h) in [(0, 0), (0, 3), (4, 0)] {
-        let g = engine.reduce(&Grid::new(w, h, 1.0f32)).unwrap();
+        let g = pyramid::reduce(&engine, &Grid::new(w, h, 1.0f32)).unwrap();
         assert_eq!((g.width(), g.height()), (w.div_ceil(2), h.div_ceil(2)));
-        let m = engine.reduce_mask(&Grid::new(w, h, true)).unwrap();
+        let m = pyramid::reduce_mask(&engine, &Grid::new(w, h, true)).unwrap();
         assert_eq!(m, reduce_mask(&Grid::new(w, h, true)));
     }
 }

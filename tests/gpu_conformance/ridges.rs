@@ -3,6 +3,7 @@
 
 use crate::support::{agreement, ctu_depth_maps, engine_or_skip, resize_nearest};
 use clothsort::error::Error;
+use clothsort::gpu::ridges;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps, SurfaceParams};
 use kernels_ref::curvature::curvature_maps;
@@ -103,7 +104,7 @@ fn check_ridges(
     candidates: &Mask,
     p: &RidgeParams,
 ) {
-    let gpu = engine.ridges(levels, candidates, p).unwrap();
+    let gpu = ridges::run(engine, levels, candidates, p).unwrap();
     let cpu = ridges(levels, candidates, p);
     let diff = mask_differences(&gpu, &cpu);
     println!(
@@ -150,7 +151,7 @@ fn ridges_match_cpu_on_random_levels() {
     let mut rng = SplitMix64::new(3);
     let classes = Grid::from_fn(w, h, |_, _| (rng.next_f64() * 10.0) as u8);
     let garment = Grid::from_fn(w, h, |x, y| (x / 40 + y / 30) % 5 != 0);
-    let gpu = engine.ridge_candidates(&classes, &garment, &p).unwrap();
+    let gpu = ridges::candidates(&engine, &classes, &garment, &p).unwrap();
     let cpu = ridge_candidates(&classes, &garment, &p);
     println!("random candidates: {} differ of {}", mask_differences(&gpu, &cpu), cpu.count());
     assert_eq!(gpu, cpu);
@@ -169,7 +170,7 @@ fn ridges_match_cpu_on_random_levels() {
     };
     let levels6 = random_levels(w, h, &p6, 8);
     let candidates6 = ridge_candidates(&classes, &garment, &p6);
-    assert_eq!(engine.ridge_candidates(&classes, &garment, &p6).unwrap(), candidates6);
+    assert_eq!(ridges::candidates(&engine, &classes, &garment, &p6).unwrap(), candidates6);
     check_ridges(&engine, "random, 6 levels", &levels6, &candidates6, &p6);
     // Odd size, smaller than a workgroup.
     let small = random_levels(7, 3, &p, 9);
@@ -190,13 +191,13 @@ fn ridges_match_cpu_on_sine_wrinkles() {
     let fit = BSplineSurface::fit_weighted(&height, &everywhere, &sp).unwrap();
     let (k1, k2) = curvature_maps(&fit.maps(1.0), &everywhere);
     let (_, classes) = shape_index_maps(&k1, &k2, &everywhere, 0.0);
-    let candidates = engine.ridge_candidates(&classes, &everywhere, &rp).unwrap();
+    let candidates = ridges::candidates(&engine, &classes, &everywhere, &rp).unwrap();
     assert_eq!(candidates, ridge_candidates(&classes, &everywhere, &rp));
     let mut levels = vec![k2];
     levels.extend(coarse_level_k2(&height, &everywhere, &candidates, &sp, &rp, 1.0));
     assert_eq!(levels.len(), 3);
     check_ridges(&engine, "sine wrinkles", &levels, &candidates, &rp);
-    let r = engine.ridges(&levels, &candidates, &rp).unwrap();
+    let r = ridges::run(&engine, &levels, &candidates, &rp).unwrap();
     for crest in [20usize, 100, 180] {
         for y in 20..h - 20 {
             assert!((crest - 1..=crest + 1).any(|x| r[(x, y)]), "crest {crest} row {y}");
@@ -215,7 +216,7 @@ fn ridges_match_cpu_on_ctu_frames() {
     let Some(engine) = engine_or_skip() else { return };
     let p = RidgeParams::default();
     for chain in ctu_chains() {
-        let gpu = engine.ridge_candidates(&chain.classes, &chain.garment, &p).unwrap();
+        let gpu = ridges::candidates(&engine, &chain.classes, &chain.garment, &p).unwrap();
         assert_eq!(gpu, chain.candidates, "{}: candidates differ", chain.name);
         check_ridges(&engine, &chain.name, &chain.k2_levels, &chain.candidates, &p);
         // A level dropped (too coarse for the image), as coarse_level_k2 may.
@@ -229,14 +230,14 @@ fn ridges_match_cpu_on_a_full_frame_and_time_it() {
     let p = RidgeParams::default();
     let chain = full_frame_chain();
     assert_eq!(
-        engine.ridge_candidates(&chain.classes, &chain.garment, &p).unwrap(),
+        ridges::candidates(&engine, &chain.classes, &chain.garment, &p).unwrap(),
         chain.candidates
     );
     check_ridges(&engine, &chain.name, &chain.k2_levels, &chain.candidates, &p);
     let runs = 3;
     let start = Instant::now();
     for _ in 0..runs {
-        engine.ridges(&chain.k2_levels, &chain.candidates, &p).unwrap();
+        ridges::run(&engine, &chain.k2_levels, &chain.candidates, &p).unwrap();
     }
     let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
     let start = Instant::now();
@@ -263,13 +264,13 @@ fn bad_ridge_inputs_are_errors_not_panics() {
     // A level of the wrong size, more levels than thresholds.
     let mut wrong = levels.clone();
     wrong[1] = Grid::new(w, h + 1, 0.0);
-    input(engine.ridges(&wrong, &candidates, &p).unwrap_err());
+    input(ridges::run(&engine, &wrong, &candidates, &p).unwrap_err());
     let mut four = levels.clone();
     four.push(levels[0].clone());
-    input(engine.ridges(&four, &candidates, &p).unwrap_err());
+    input(ridges::run(&engine, &four, &candidates, &p).unwrap_err());
     // Classes and garment of different sizes.
     let classes = Grid::new(w, h, 7u8);
-    input(engine.ridge_candidates(&classes, &Mask::new(w + 1, h, true), &p).unwrap_err());
+    input(ridges::candidates(&engine, &classes, &Mask::new(w + 1, h, true), &p).unwrap_err());
     // Bad parameters.
     for bad in [
         RidgeParams { thresholds: vec![], ..p.clone() },
@@ -278,14 +279,15 @@ fn bad_ridge_inputs_are_errors_not_panics() {
         RidgeParams { classes: vec![0], ..p.clone() },
         RidgeParams { scale_factor: 0.5, ..p.clone() },
     ] {
-        parameter(engine.ridges(&levels[..1], &candidates, &bad).unwrap_err());
-        parameter(engine.ridge_candidates(&classes, &candidates, &bad).unwrap_err());
+        parameter(ridges::run(&engine, &levels[..1], &candidates, &bad).unwrap_err());
+        parameter(ridges::candidates(&engine, &classes, &candidates, &bad).unwrap_err());
     }
     // Empty images are fine.
     assert_eq!(
-        engine.ridges(&[Grid::new(0, 3, 0.0)], &Mask::new(0, 3, true), &p).unwrap().len(),
+        ridges::run(&engine, &[Grid::new(0, 3, 0.0)], &Mask::new(0, 3, true), &p).unwrap().len(),
         0
     );
-    let empty = engine.ridge_candidates(&Grid::new(5, 0, 7), &Mask::new(5, 0, true), &p).unwrap();
+    let empty =
+        ridges::candidates(&engine, &Grid::new(5, 0, 7), &Mask::new(5, 0, true), &p).unwrap();
     assert_eq!((empty.width(), empty.height()), (5, 0));
 }

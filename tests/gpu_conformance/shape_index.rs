@@ -1,6 +1,7 @@
 //! shape_index.wgsl against `curvature_maps` + `shape_index_maps`.
 
 use crate::support::{engine_or_skip, CLASS_AGREEMENT, MAP_ABSOLUTE, MAP_RELATIVE};
+use clothsort::gpu::shape_index;
 use clothsort::gpu::{DerivativeMaps, GpuEngine, ShapeIndexMaps};
 use kernels_ref::bspline_surface::SurfaceMaps;
 use kernels_ref::curvature::curvature_maps;
@@ -147,7 +148,7 @@ fn compare(gpu: &ShapeIndexMaps, cpu: &ShapeIndexMaps) -> Differences {
 
 /// Runs both twins, prints the differences and checks them against the tolerances.
 fn check_conformance(engine: &GpuEngine, name: &str, surface: &Surface, planar_tolerance: f64) {
-    let gpu = engine.shape_index(&surface.maps(), planar_tolerance).unwrap();
+    let gpu = shape_index::run(engine, &surface.maps(), planar_tolerance).unwrap();
     let cpu = surface.cpu(planar_tolerance);
     let d = compare(&gpu, &cpu);
     println!("{name} {}x{}: {d:?}", surface.width, surface.height);
@@ -255,7 +256,7 @@ fn shape_index_matches_cpu_on_analytic_surfaces() {
     check_conformance(&engine, "cylinder", &cyl, tolerance);
     check_conformance(&engine, "saddle", &sad, tolerance);
     // And the GPU gets the analytic answer itself: cap, ridge, saddle.
-    let gpu = |s: &Surface| engine.shape_index(&s.maps(), tolerance).unwrap();
+    let gpu = |s: &Surface| shape_index::run(&engine, &s.maps(), tolerance).unwrap();
     assert_eq!(class_fraction(&gpu(&sphere), 9), 1.0);
     assert_eq!(class_fraction(&gpu(&cyl), 7), 1.0);
     let sad_gpu = gpu(&sad);
@@ -276,7 +277,7 @@ fn shape_index_matches_cpu_on_a_full_frame_and_times_it() {
     let start = Instant::now();
     let runs = 3;
     for _ in 0..runs {
-        engine.shape_index(&maps, tolerance).unwrap();
+        shape_index::run(&engine, &maps, tolerance).unwrap();
     }
     let gpu_ms = start.elapsed().as_secs_f64() * 1e3 / runs as f64;
     let start = Instant::now();
@@ -294,9 +295,10 @@ fn shape_index_matches_cpu_on_a_full_frame_and_times_it() {
 fn chunked_dispatches_give_the_same_maps() {
     let Some(engine) = engine_or_skip() else { return };
     let surface = random_surface(641, 479, 11);
-    let whole = engine.shape_index(&surface.maps(), 1e-2).unwrap();
+    let whole = shape_index::run(&engine, &surface.maps(), 1e-2).unwrap();
     // 100_001 rounds down to 100_000 pixels per dispatch: 4 chunks, the last one partial.
-    let chunked = engine.with_max_chunk_pixels(100_001).shape_index(&surface.maps(), 1e-2).unwrap();
+    let chunked =
+        shape_index::run(&engine.with_max_chunk_pixels(100_001), &surface.maps(), 1e-2).unwrap();
     assert_eq!(whole.classes, chunked.classes);
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&whole.k1), bits(&chunked.k1));
@@ -310,12 +312,12 @@ fn bad_inputs_are_errors_not_panics() {
     let surface = random_surface(8, 4, 5);
     let mut maps = surface.maps();
     maps.zxy = &surface.zxy[..31];
-    let e = engine.shape_index(&maps, 1e-2).unwrap_err();
+    let e = shape_index::run(&engine, &maps, 1e-2).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Input { .. }), "{e}");
-    let e = engine.shape_index(&surface.maps(), -1.0).unwrap_err();
+    let e = shape_index::run(&engine, &surface.maps(), -1.0).unwrap_err();
     assert!(matches!(e, clothsort::error::Error::Parameter { .. }), "{e}");
     let empty = Surface::from_fn(0, 3, |_, _| [0.0; 5]);
-    let out = engine.shape_index(&empty.maps(), 1e-2).unwrap();
+    let out = shape_index::run(&engine, &empty.maps(), 1e-2).unwrap();
     assert!(out.k1.is_empty() && out.classes.is_empty());
     // An odd pixel count, smaller than one workgroup.
     let odd = random_surface(7, 3, 9);

@@ -6,6 +6,7 @@ use crate::support::{agreement, assert_maps_close, engine_or_skip, float_diff};
 use clothsort::classifier::svm::{self, Kernel, Multiclass, SvmModel, SvmParams};
 use clothsort::classifier::{Classifier, Samples};
 use clothsort::error::Error;
+use clothsort::gpu::svm_kernel;
 use kernels_ref::rng::SplitMix64;
 
 /// The fused feature length of the paper's BSP + FINDDD vectors.
@@ -48,8 +49,8 @@ fn kernel_values_match_cpu() {
         }
     }
     for kernel in [Kernel::Linear, Kernel::rbf_per_feature(10.0), Kernel::rbf(0.5)] {
-        let gpu_svs = engine.upload_support_vectors(kernel, FEATURES, &svs).unwrap();
-        let gpu = engine.svm_kernel_values(&gpu_svs, &queries).unwrap();
+        let gpu_svs = svm_kernel::upload_support_vectors(&engine, kernel, FEATURES, &svs).unwrap();
+        let gpu = svm_kernel::values(&engine, &gpu_svs, &queries).unwrap();
         let cpu = cpu_values(kernel, &svs, &queries);
         assert_eq!(gpu.len(), 8 * 300);
         assert_maps_close(&format!("svm kernel {kernel:?}"), &gpu, &cpu);
@@ -97,9 +98,9 @@ fn trained_model_decides_as_on_the_cpu() {
     let params = SvmParams::new().c(10.0).kernel(Kernel::rbf_per_feature(10.0));
     let model =
         svm::fit(&params.multiclass(Multiclass::Ovo).check().unwrap(), &samples, &y, 3).unwrap();
-    let gpu_svs = engine.upload_svm_model(&model).unwrap();
+    let gpu_svs = svm_kernel::upload_svm_model(&engine, &model).unwrap();
     let queries = rows(50, 4);
-    let gpu = engine.svm_kernel_values(&gpu_svs, &queries).unwrap();
+    let gpu = svm_kernel::values(&engine, &gpu_svs, &queries).unwrap();
     let n_sv = model.n_support_vectors();
     let (mut worst, mut gpu_classes, mut cpu_classes) = (0f64, Vec::new(), Vec::new());
     for (q, x) in queries.chunks_exact(FEATURES).enumerate() {
@@ -136,18 +137,21 @@ fn trained_model_decides_as_on_the_cpu() {
 fn svm_bad_inputs_are_errors() {
     let Some(engine) = engine_or_skip() else { return };
     let input_err = |r: Result<(), Error>| matches!(r, Err(Error::Input { .. }));
-    let upload = |v: &[f64], d| engine.upload_support_vectors(Kernel::Linear, d, v).map(|_| ());
+    let upload = |v: &[f64], d| {
+        svm_kernel::upload_support_vectors(&engine, Kernel::Linear, d, v).map(|_| ())
+    };
     assert!(input_err(upload(&[0.0; 10], 3)));
     assert!(input_err(upload(&[0.0; 10], 0)));
     assert!(input_err(upload(&[f64::NAN, 0.0], 2)));
     assert!(input_err(upload(&[1e300, 0.0], 2)));
-    let svs = engine.upload_support_vectors(Kernel::rbf(0.1), 4, &[0.5; 12]).unwrap();
+    let svs = svm_kernel::upload_support_vectors(&engine, Kernel::rbf(0.1), 4, &[0.5; 12]).unwrap();
     assert_eq!((svs.len(), svs.n_features()), (3, 4));
-    assert!(input_err(engine.svm_kernel_values(&svs, &[0.0; 5]).map(|_| ())));
-    assert!(input_err(engine.svm_kernel_values(&svs, &[f64::INFINITY; 4]).map(|_| ())));
-    let bad_gamma = engine.upload_support_vectors(Kernel::rbf(f64::NAN), 4, &[0.5; 4]);
+    assert!(input_err(svm_kernel::values(&engine, &svs, &[0.0; 5]).map(|_| ())));
+    assert!(input_err(svm_kernel::values(&engine, &svs, &[f64::INFINITY; 4]).map(|_| ())));
+    let bad_gamma =
+        svm_kernel::upload_support_vectors(&engine, Kernel::rbf(f64::NAN), 4, &[0.5; 4]);
     assert!(matches!(bad_gamma, Err(Error::Parameter { .. })));
-    assert!(engine.svm_kernel_values(&svs, &[]).unwrap().is_empty());
+    assert!(svm_kernel::values(&engine, &svs, &[]).unwrap().is_empty());
 }
 
 /// A batch the size of a thousand queries against 300 support vectors (the robot's and a
@@ -158,10 +162,10 @@ fn kernel_values_match_cpu_on_large_batches() {
     let Some(engine) = engine_or_skip() else { return };
     let kernel = Kernel::rbf_per_feature(10.0);
     let svs = rows(300, 5);
-    let gpu_svs = engine.upload_support_vectors(kernel, FEATURES, &svs).unwrap();
+    let gpu_svs = svm_kernel::upload_support_vectors(&engine, kernel, FEATURES, &svs).unwrap();
     for m in [1, 1000] {
         let queries = rows(m, 6);
-        let gpu = engine.svm_kernel_values(&gpu_svs, &queries).unwrap();
+        let gpu = svm_kernel::values(&engine, &gpu_svs, &queries).unwrap();
         let cpu = cpu_values(kernel, &svs, &queries);
         assert_eq!(gpu.len(), m * 300);
         assert_maps_close(&format!("svm kernel, {m} queries"), &gpu, &cpu);

@@ -4,6 +4,7 @@
 
 use crate::ridges::{ctu_chains, full_frame_chain, mask_differences, strong_ridges_cpu, Chain};
 use crate::support::engine_or_skip;
+use clothsort::gpu::thinning;
 use clothsort::gpu::GpuEngine;
 use kernels_ref::contours::{laplacian, zero_crossings, ContourParams};
 use kernels_ref::distance_transform::nearest_feature_for;
@@ -15,7 +16,7 @@ use std::time::Instant;
 
 /// Thins on both sides and requires identical pixels; prints the counts unless `quiet`.
 fn check_thin(engine: &GpuEngine, name: &str, mask: &Mask, quiet: bool) {
-    let gpu = engine.thin(mask).unwrap();
+    let gpu = thinning::run(engine, mask).unwrap();
     let cpu = thin(mask);
     let diff = mask_differences(&gpu, &cpu);
     if !quiet || diff > 0 {
@@ -103,8 +104,8 @@ fn thinning_matches_cpu_on_shapes() {
     for (cw, ch) in [(1, 1), (2, 2), (1, 9), (9, 1), (3, 2)] {
         check_thin(&engine, "tiny", &Mask::new(cw, ch, true), false);
     }
-    assert_eq!(engine.thin(&Mask::new(0, 5, true)).unwrap().len(), 0);
-    assert_eq!(engine.thin(&Mask::new(5, 0, true)).unwrap().width(), 5);
+    assert_eq!(thinning::run(&engine, &Mask::new(0, 5, true)).unwrap().len(), 0);
+    assert_eq!(thinning::run(&engine, &Mask::new(5, 0, true)).unwrap().width(), 5);
 }
 
 #[test]
@@ -140,7 +141,7 @@ fn thinning_matches_cpu_on_a_full_frame_and_times_it() {
         let runs = 3;
         let size = format!("{}x{}", ridge.width(), ridge.height());
         for (what, mask) in [("ridges", &ridge), ("contours", &contour)] {
-            let gpu = time_ms(runs, || engine.thin(mask).unwrap());
+            let gpu = time_ms(runs, || thinning::run(&engine, mask).unwrap());
             let cpu = time_ms(runs, || thin(mask));
             println!(
                 "timing thin {what} {size} ({} px set): GPU ({}) {gpu:.1} ms incl. upload and \
