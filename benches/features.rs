@@ -4,7 +4,7 @@
 //! Each `stage/*` runs on the whole frame; `dense_stages` (height map to LBP) and
 //! `whole_frame` are the pipeline as `features` runs it, on the garment's fit window.
 
-use clothsort::features::{dense_features, extract_features};
+use clothsort::features::{dense_features, extract_features, on_pool_thread};
 use clothsort::params::CheckedParams;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use kernels_ref::bsp::bsp_descriptors;
@@ -13,6 +13,7 @@ use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
 use kernels_ref::distance_transform::nearest_feature_for;
 use kernels_ref::height_map::height_map;
+use kernels_ref::finddd::finddd_descriptors;
 use kernels_ref::lbp::lbp_features;
 use kernels_ref::plane::Intrinsics;
 use kernels_ref::ridges::{coarse_level_k2, ridge_candidates, ridges};
@@ -26,6 +27,8 @@ use frame::{stage_group, synthetic_frame};
 
 fn stages(c: &mut Criterion) {
     let p = CheckedParams::default();
+    // The frame as `features` runs it: FINDDD (the baseline) only when asked, timed apart.
+    let frame_params = CheckedParams::default().with_finddd(false);
     let mut group = stage_group(c, "stage");
     for (w, h) in [(640usize, 480usize), (1632, 2464)] {
         let size = format!("{w}x{h}");
@@ -62,6 +65,9 @@ fn stages(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("lbp", &size), |b| {
             b.iter(|| lbp_features(&hm.height, &hm.garment, &p.lbp))
         });
+        group.bench_function(BenchmarkId::new("finddd", &size), |b| {
+            b.iter(|| finddd_descriptors(&surface.zx, &surface.zy, &hm.garment, &p.finddd))
+        });
         let candidates = ridge_candidates(&classes, &hm.garment, &p.ridges);
         let coarse = || {
             coarse_level_k2(&hm.height, &hm.has_data, &candidates, &p.surface, &p.ridges, pixel_mm)
@@ -92,10 +98,10 @@ fn stages(c: &mut Criterion) {
             b.iter(|| bsp_descriptors(&hm.height, &hm.garment, &ridge_map, &p.bsp))
         });
         group.bench_with_input(BenchmarkId::new("dense_stages", &size), &depth, |b, d| {
-            b.iter(|| dense_features(black_box(d), None, &p).unwrap())
+            b.iter(|| on_pool_thread(|| dense_features(black_box(d), None, &frame_params).unwrap()))
         });
         group.bench_with_input(BenchmarkId::new("whole_frame", &size), &depth, |b, d| {
-            b.iter(|| extract_features(black_box(d), None, &p, false).unwrap())
+            b.iter(|| on_pool_thread(|| extract_features(black_box(d), None, &frame_params, false).unwrap()))
         });
     }
     group.finish();

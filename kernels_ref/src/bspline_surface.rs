@@ -285,8 +285,9 @@ impl BSplineSurface {
             .zip(zyy.par_chunks_mut(w))
             .enumerate()
             .for_each(|(y, (((((z, zx), zy), zxx), zxy), zyy))| {
+                let taps = self.row_taps(&rows, y, pixel_mm);
                 for x in 0..w {
-                    let d = self.derivatives_from_rows(&rows, x, y, pixel_mm);
+                    let d = taps.at(x);
                     (z[x], zx[x], zy[x]) = (d[0] as f32, d[1] as f32, d[2] as f32);
                     (zxx[x], zxy[x], zyy[x]) = (d[3] as f32, d[4] as f32, d[5] as f32);
                 }
@@ -306,9 +307,10 @@ impl BSplineSurface {
         let rows = self.control_rows_along_x();
         let mut out = vec![T::default(); w * h];
         out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, v) in row.iter_mut().enumerate() {
-                if region[(x, y)] {
-                    *v = f(self.derivatives_from_rows(&rows, x, y, pixel_mm));
+            let taps = self.row_taps(&rows, y, pixel_mm);
+            for ((x, v), &inside) in row.iter_mut().enumerate().zip(region.row(y)) {
+                if inside {
+                    *v = f(taps.at(x));
                 }
             }
         });
@@ -335,19 +337,42 @@ impl BSplineSurface {
             .collect()
     }
 
-    /// The six derivatives at pixel (x, y) from the control rows, lengths in mm.
-    fn derivatives_from_rows(
-        &self,
-        rows: &[[Vec<f64>; 3]],
-        x: usize,
-        y: usize,
-        pixel_mm: f64,
-    ) -> [f64; 6] {
+    /// The four control rows under pixel row `y` and their weights along y, for
+    /// [`RowTaps::at`]; lengths in mm.
+    fn row_taps<'a>(&self, rows: &'a [[Vec<f64>; 3]], y: usize, pixel_mm: f64) -> RowTaps<'a> {
         let k = self.by.first[y];
-        let (b, d1, d2) = (&self.by.value[y], &self.by.d1[y], &self.by.d2[y]);
+        let w = self.bx.first.len();
+        RowTaps {
+            b: self.by.value[y],
+            d1: self.by.d1[y],
+            d2: self.by.d2[y],
+            rows: std::array::from_fn(|j| std::array::from_fn(|d| &rows[k + j][d][..w])),
+            s1: 1.0 / pixel_mm,
+            s2: 1.0 / (pixel_mm * pixel_mm),
+        }
+    }
+}
+
+/// One pixel row's share of the separable evaluation: the weights along y and the four
+/// control rows (value, d/dx, d2/dx2 along x) they combine, sliced to the image width so the
+/// loop over x needs no bounds checks.
+struct RowTaps<'a> {
+    b: [f64; 4],
+    d1: [f64; 4],
+    d2: [f64; 4],
+    rows: [[&'a [f64]; 3]; 4],
+    s1: f64,
+    s2: f64,
+}
+
+impl RowTaps<'_> {
+    /// `[z, z_x, z_y, z_xx, z_xy, z_yy]` at column `x`, lengths in mm.
+    #[inline(always)]
+    fn at(&self, x: usize) -> [f64; 6] {
+        let (b, d1, d2) = (&self.b, &self.d1, &self.d2);
         let mut acc = [0.0f64; 6];
         for j in 0..4 {
-            let [r0, r1, r2] = &rows[k + j];
+            let [r0, r1, r2] = &self.rows[j];
             acc[0] += b[j] * r0[x];
             acc[1] += b[j] * r1[x];
             acc[2] += d1[j] * r0[x];
@@ -355,7 +380,7 @@ impl BSplineSurface {
             acc[4] += d1[j] * r1[x];
             acc[5] += d2[j] * r0[x];
         }
-        let (s1, s2) = (1.0 / pixel_mm, 1.0 / (pixel_mm * pixel_mm));
+        let (s1, s2) = (self.s1, self.s2);
         [acc[0], acc[1] * s1, acc[2] * s1, acc[3] * s2, acc[4] * s2, acc[5] * s2]
     }
 }

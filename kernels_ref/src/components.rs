@@ -80,6 +80,41 @@ impl Components {
 /// assert_eq!(label_components(&m, Connectivity::Four).count(), 2);
 /// ```
 pub fn label_components(mask: &Mask, conn: Connectivity) -> Components {
+    let runs = component_runs(mask, conn);
+    let mut labels = Grid::new(mask.width(), mask.height(), 0u32);
+    for (&(y, x0, x1), &label) in runs.runs.iter().zip(&runs.labels) {
+        labels.row_mut(y)[x0..x1].fill(label);
+    }
+    Components { labels, sizes: runs.sizes }
+}
+
+/// The components of a mask as its horizontal runs: what [`label_components`] paints, for
+/// callers that want a mask back and need no label image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ComponentRuns {
+    /// `(y, x0, x1)`: the set pixels `x0..x1` of row `y`, in raster order.
+    pub runs: Vec<(usize, usize, usize)>,
+    /// The component label (1-based) of each run.
+    pub labels: Vec<u32>,
+    /// Pixels per component, label `l` at `l - 1`.
+    pub sizes: Vec<usize>,
+}
+
+impl ComponentRuns {
+    /// A mask of `width x height` with the runs whose label `keep` accepts set.
+    pub fn mask_where(&self, width: usize, height: usize, keep: impl Fn(u32) -> bool) -> Mask {
+        let mut out = Mask::new(width, height, false);
+        for (&(y, x0, x1), &label) in self.runs.iter().zip(&self.labels) {
+            if keep(label) {
+                out.row_mut(y)[x0..x1].fill(true);
+            }
+        }
+        out
+    }
+}
+
+/// [`label_components`] as runs, without the label image.
+pub fn component_runs(mask: &Mask, conn: Connectivity) -> ComponentRuns {
     let (w, h) = (mask.width(), mask.height());
     // Runs [x0, x1) of set pixels, row by row; row_start[y] indexes the first run of row y.
     let mut runs: Vec<(usize, usize, usize)> = Vec::new();
@@ -121,10 +156,10 @@ pub fn label_components(mask: &Mask, conn: Connectivity) -> Components {
             }
         }
     }
-    let mut labels = Grid::new(w, h, 0u32);
     let mut label_of_root = vec![0u32; runs.len()];
     let mut sizes = Vec::new();
-    for (r, &(y, x0, x1)) in runs.iter().enumerate() {
+    let mut labels = Vec::with_capacity(runs.len());
+    for (r, &(_, x0, x1)) in runs.iter().enumerate() {
         let root = find(&mut parent, r);
         if label_of_root[root] == 0 {
             sizes.push(0);
@@ -132,9 +167,9 @@ pub fn label_components(mask: &Mask, conn: Connectivity) -> Components {
         }
         let label = label_of_root[root];
         sizes[label as usize - 1] += x1 - x0;
-        labels.row_mut(y)[x0..x1].fill(label);
+        labels.push(label);
     }
-    Components { labels, sizes }
+    ComponentRuns { runs, labels, sizes }
 }
 
 fn find(parent: &mut [usize], mut i: usize) -> usize {
@@ -164,8 +199,8 @@ fn union(parent: &mut [usize], a: usize, b: usize) {
 /// assert_eq!(kept.data(), &[false, false, true, true]);
 /// ```
 pub fn remove_small_components(mask: &Mask, min_area: usize, conn: Connectivity) -> Mask {
-    let comps = label_components(mask, conn);
-    comps.labels.map(|&l| l != 0 && comps.sizes[l as usize - 1] >= min_area)
+    let c = component_runs(mask, conn);
+    c.mask_where(mask.width(), mask.height(), |l| c.sizes[l as usize - 1] >= min_area)
 }
 
 /// Fills holes: background regions (4-connected) that do not reach the image border become set.
@@ -185,18 +220,22 @@ pub fn fill_holes(mask: &Mask) -> Mask {
         return mask.clone();
     }
     let background = mask.map(|&b| !b);
-    let comps = label_components(&background, Connectivity::Four);
+    let comps = component_runs(&background, Connectivity::Four);
     let (w, h) = (mask.width(), mask.height());
-    let mut touches_border = vec![false; comps.count()];
-    let rows = [0, h.saturating_sub(1)].into_iter().flat_map(|y| (0..w).map(move |x| (x, y)));
-    let cols = [0, w.saturating_sub(1)].into_iter().flat_map(|x| (0..h).map(move |y| (x, y)));
-    for (x, y) in rows.chain(cols) {
-        let l = comps.labels[(x, y)];
-        if l != 0 {
+    let mut touches_border = vec![false; comps.sizes.len()];
+    for (&(y, x0, x1), &l) in comps.runs.iter().zip(&comps.labels) {
+        if y == 0 || y + 1 == h || x0 == 0 || x1 == w {
             touches_border[l as usize - 1] = true;
         }
     }
-    comps.labels.map(|&l| l == 0 || !touches_border[l as usize - 1])
+    // Set everywhere but on the background that reaches the border.
+    let mut filled = Mask::new(w, h, true);
+    for (&(y, x0, x1), &l) in comps.runs.iter().zip(&comps.labels) {
+        if touches_border[l as usize - 1] {
+            filled.row_mut(y)[x0..x1].fill(false);
+        }
+    }
+    filled
 }
 
 #[cfg(test)]

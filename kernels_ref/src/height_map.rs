@@ -8,7 +8,7 @@
 //! (invalid depth, or background) take the height of their nearest pixel with data (exact
 //! Euclidean nearest, from the distance transform), and, without a mask, its garment label.
 
-use crate::components::{fill_holes, label_components, Connectivity};
+use crate::components::{component_runs, fill_holes, Connectivity};
 use crate::distance_transform::nearest_feature;
 use crate::grid::{Grid, Mask};
 use crate::plane::{fit_table_plane, height_above_plane, Intrinsics, PlaneFit, PlaneParams};
@@ -148,10 +148,6 @@ pub fn height_map_from_plane(
     };
     // Every pixel is its own nearest when nothing is missing: no distance transform, no fill.
     let nearest = (has_data.count() < has_data.len()).then(|| nearest_feature(&has_data).nearest);
-    let height = match &nearest {
-        Some(n) => n.map(|&i| raw.data()[i as usize]),
-        None => raw.clone(),
-    };
     let garment = match labels {
         Some(l) => l.map(|&v| v == LABEL_GARMENT),
         None => {
@@ -169,6 +165,10 @@ pub fn height_map_from_plane(
     if garment.count() == 0 {
         return Err(HeightMapError::NoGarment);
     }
+    let height = match &nearest {
+        Some(n) => n.map(|&i| raw.data()[i as usize]),
+        None => raw,
+    };
     let filled_garment_pixels =
         garment.data().iter().zip(valid.data()).filter(|(&g, &v)| g && !v).count();
     Ok(HeightMap { height, has_data, garment, plane, invalid_pixels, filled_garment_pixels })
@@ -177,12 +177,12 @@ pub fn height_map_from_plane(
 /// The components of `mask` (8-connected) with at least `min_area` pixels and at least
 /// `min_relative` of the largest component's area.
 pub fn largest_components(mask: &Mask, min_area: usize, min_relative: f64) -> Mask {
-    let c = label_components(mask, Connectivity::Eight);
+    let c = component_runs(mask, Connectivity::Eight);
     let largest = c.sizes.iter().copied().max().unwrap_or(0);
     let keep: Vec<bool> = c
         .sizes
         .iter()
         .map(|&s| s >= min_area && s as f64 >= min_relative * largest as f64)
         .collect();
-    c.labels.map(|&l| l > 0 && keep[l as usize - 1])
+    c.mask_where(mask.width(), mask.height(), |l| keep[l as usize - 1])
 }

@@ -16,7 +16,8 @@
 //! reproduces the codes exactly.
 
 use crate::grid::{Grid, Mask};
-use crate::pyramid::{gaussian_pyramid, mask_pyramid};
+use crate::pyramid::{reduce, reduce_mask};
+use std::borrow::Cow;
 use rayon::prelude::*;
 
 /// Neighbour offsets `(dx, dy)` for bits 0..7: E, SE, S, SW, W, NW, N, NE (y points down).
@@ -153,6 +154,10 @@ pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask, tolerance_mm: f32) -> [u32; L
         .fold(
             || [0u32; LBP_BINS],
             |mut hist, y| {
+                if mask.same_shape(img) && y > 0 && y + 1 < img.height() {
+                    interior_row_counts(img, mask.row(y), y, tolerance_mm, &mut hist);
+                    return hist;
+                }
                 for x in 0..img.width() {
                     if mask.get(x, y) != Some(&true) {
                         continue;
@@ -173,6 +178,33 @@ pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask, tolerance_mm: f32) -> [u32; L
                 a
             },
         )
+}
+
+/// The counts of [`lbp_histogram`] on one row `y` away from the top and bottom borders, on
+/// the three row slices: the same codes as [`lbp_code`] without its per-pixel bounds checks.
+fn interior_row_counts(
+    img: &Grid<f32>,
+    mask_row: &[bool],
+    y: usize,
+    tolerance_mm: f32,
+    hist: &mut [u32; LBP_BINS],
+) {
+    let w = img.width();
+    let rows = [img.row(y - 1), img.row(y), img.row(y + 1)];
+    for x in 1..w.saturating_sub(1) {
+        if !mask_row[x] {
+            continue;
+        }
+        let threshold = rows[1][x] + tolerance_mm;
+        let mut code = 0u8;
+        for (bit, &(dx, dy)) in LBP_OFFSETS.iter().enumerate() {
+            let v = rows[(1 + dy) as usize][(x as isize + dx) as usize];
+            if v > threshold {
+                code |= 1 << bit;
+            }
+        }
+        hist[lbp_bin(code) as usize] += 1;
+    }
 }
 
 /// How each pyramid level's histogram is normalised.
@@ -304,12 +336,19 @@ fn normalise(hist: &[u32; LBP_BINS], norm: HistogramNorm) -> [f32; LBP_BINS] {
 /// assert_eq!(f[56], 1.0); // flat image: everything in the flat bin
 /// ```
 pub fn lbp_features(height: &Grid<f32>, garment: &Mask, p: &LbpParams) -> Vec<f32> {
-    let levels = p.pyramid_levels();
-    let images = gaussian_pyramid(height, levels);
-    let masks = mask_pyramid(garment, levels);
+    // The levels of `gaussian_pyramid` and `mask_pyramid`, one at a time: level 0 is the
+    // height map itself, not a copy, and a level is dropped once the next is reduced.
+    let mut img = Cow::Borrowed(height);
+    let mut mask = Cow::Borrowed(garment);
     let mut out = Vec::with_capacity(LBP_BINS * p.levels);
-    for (img, mask) in images.iter().zip(&masks).skip(p.first_level) {
-        out.extend_from_slice(&normalise(&lbp_histogram(img, mask, p.tolerance_mm), p.norm));
+    for level in 0..p.pyramid_levels() {
+        if level > 0 {
+            img = Cow::Owned(reduce(&img));
+            mask = Cow::Owned(reduce_mask(&mask));
+        }
+        if level >= p.first_level {
+            out.extend_from_slice(&normalise(&lbp_histogram(&img, &mask, p.tolerance_mm), p.norm));
+        }
     }
     out
 }

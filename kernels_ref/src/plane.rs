@@ -206,10 +206,13 @@ fn candidate_points(
     cam: &Intrinsics,
     max: usize,
 ) -> Vec<[f64; 3]> {
-    let usable = |x: usize, y: usize| candidates[(x, y)] && depth[(x, y)].is_finite();
-    let (w, h) = (depth.width(), depth.height());
-    let per_row: Vec<usize> =
-        (0..h).into_par_iter().map(|y| (0..w).filter(|&x| usable(x, y)).count()).collect();
+    let h = depth.height();
+    // The columns of row `y` that are candidates with finite depth, on the row slices.
+    let usable = |y: usize| {
+        let pairs = candidates.row(y).iter().zip(depth.row(y)).enumerate();
+        pairs.filter(|(_, (&c, z))| c && z.is_finite()).map(|(x, _)| x)
+    };
+    let per_row: Vec<usize> = (0..h).into_par_iter().map(|y| usable(y).count()).collect();
     let count: usize = per_row.iter().sum();
     let stride = count.div_ceil(max.max(1)).max(1);
     // Raster index of each row's first candidate, so rows pick their k-th points in parallel.
@@ -224,12 +227,18 @@ fn candidate_points(
     let rows: Vec<Vec<[f64; 3]>> = (0..h)
         .into_par_iter()
         .map(|y| {
-            (0..w)
-                .filter(|&x| usable(x, y))
-                .enumerate()
-                .filter(|(k, _)| (first[y] + k) % stride == 0)
-                .map(|(_, x)| cam.backproject(x as f64, y as f64, depth[(x, y)] as f64))
-                .collect()
+            // Candidates until the next one whose raster index is a multiple of `stride`
+            // (a countdown rather than a division per pixel).
+            let mut until_pick = (stride - first[y] % stride) % stride;
+            let mut picked = Vec::with_capacity(per_row[y].div_ceil(stride));
+            for x in usable(y) {
+                if until_pick == 0 {
+                    picked.push(cam.backproject(x as f64, y as f64, depth[(x, y)] as f64));
+                    until_pick = stride;
+                }
+                until_pick -= 1;
+            }
+            picked
         })
         .collect();
     rows.concat()

@@ -5,6 +5,7 @@
 //! k = -2..=2, `acc = acc + w * v` starting from 0.0) so that the GPU twin can match it exactly.
 
 use crate::grid::{Grid, Mask};
+use rayon::prelude::*;
 
 /// The Burt-Adelson 5-tap generating kernel with a = 0.375: `[1/16, 1/4, 3/8, 1/4, 1/16]`.
 ///
@@ -58,17 +59,30 @@ pub fn reduce(src: &Grid<f32>) -> Grid<f32> {
     if ow == 0 || oh == 0 {
         return Grid::from_vec(ow, oh, Vec::new());
     }
-    // Horizontal pass on every row, even columns only.
-    let horizontal = Grid::par_from_fn(ow, h, |ox, y| {
+    // Horizontal pass on every row, even columns only. Away from the borders the taps index
+    // the row directly (no reflection); the sums are the same either way.
+    let mut horizontal = Grid::new(ow, h, 0.0f32);
+    horizontal.data_mut().par_chunks_mut(ow).enumerate().for_each(|(y, out)| {
         let row = src.row(y);
-        let x = 2 * ox as isize;
-        blur_taps(|k| row[reflect(x + k, w)])
+        for (ox, o) in out.iter_mut().enumerate() {
+            let x = 2 * ox;
+            *o = if x >= 2 && x + 2 < w {
+                blur_taps(|k| row[(x as isize + k) as usize])
+            } else {
+                blur_taps(|k| row[reflect(x as isize + k, w)])
+            };
+        }
     });
-    // Vertical pass on the even rows.
-    Grid::par_from_fn(ow, oh, |ox, oy| {
+    // Vertical pass on the even rows: five whole rows of the horizontal pass per output row.
+    let mut out = Grid::new(ow, oh, 0.0f32);
+    out.data_mut().par_chunks_mut(ow).enumerate().for_each(|(oy, out)| {
         let y = 2 * oy as isize;
-        blur_taps(|k| horizontal[(ox, reflect(y + k, h))])
-    })
+        let rows = [-2, -1, 0, 1, 2].map(|k| horizontal.row(reflect(y + k, h)));
+        for (ox, o) in out.iter_mut().enumerate() {
+            *o = blur_taps(|k| rows[(k + 2) as usize][ox]);
+        }
+    });
+    out
 }
 
 /// Subsamples a mask to the grid of `reduce`: `out(x, y) = mask(2x, 2y)`.

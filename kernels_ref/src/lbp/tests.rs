@@ -1,6 +1,7 @@
 //! Hand-computed codes, bins and histograms of `lbp` (3x3 grids drawn as rows, y down).
 
 use super::*;
+use crate::pyramid::{gaussian_pyramid, mask_pyramid};
 
 /// A 3x3 grid from rows written top to bottom, as the comments draw them.
 fn grid3(rows: [[f32; 3]; 3]) -> Grid<f32> {
