@@ -11,7 +11,7 @@ use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::BSplineSurface;
 use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
-use kernels_ref::distance_transform::nearest_feature_for;
+use kernels_ref::distance_transform::nearest_feature_at;
 use kernels_ref::height_map::height_map;
 use kernels_ref::finddd::finddd_descriptors;
 use kernels_ref::lbp::lbp_features;
@@ -88,7 +88,7 @@ fn stages(c: &mut Criterion) {
             b.iter(|| {
                 tsd_histogram(
                     &ridge_map,
-                    &nearest_feature_for(&contour_map, &ridge_map),
+                    &nearest_feature_at(&contour_map, &ridge_map),
                     &surface.z,
                     &p.tsd,
                 )

@@ -31,18 +31,32 @@ pub fn principal_curvatures(zx: f64, zy: f64, zxx: f64, zxy: f64, zyy: f64) -> (
 /// after this one look at the garment only, and the square roots are the costly part).
 pub fn curvature_maps(s: &SurfaceMaps, region: &Mask) -> (Grid<f32>, Grid<f32>) {
     let (w, h) = (s.z.width(), s.z.height());
-    let (k1, k2): (Vec<f32>, Vec<f32>) = (0..w * h)
-        .into_par_iter()
-        .map(|i| {
-            if !region.data()[i] {
-                return (f32::NAN, f32::NAN);
+    let (mut k1, mut k2) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
+    if w == 0 {
+        return (Grid::from_vec(w, h, k1), Grid::from_vec(w, h, k2));
+    }
+    // Row by row on slices, every pixel computed and the region applied as a select, so the
+    // loop has no branch and vectorises; the values are those of `principal_curvatures`.
+    k1.par_chunks_mut(w)
+        .zip(k2.par_chunks_mut(w))
+        .zip(region.data().par_chunks(w))
+        .zip(rows(&s.zx, w).zip(rows(&s.zy, w)))
+        .zip(rows(&s.zxx, w).zip(rows(&s.zxy, w)).zip(rows(&s.zyy, w)))
+        .for_each(|((((k1, k2), inside), (zx, zy)), ((zxx, zxy), zyy))| {
+            for x in 0..w {
+                let d = |r: &[f32]| r[x] as f64;
+                let (a, b) = principal_curvatures(d(zx), d(zy), d(zxx), d(zxy), d(zyy));
+                let keep = inside[x];
+                k1[x] = if keep { a as f32 } else { f32::NAN };
+                k2[x] = if keep { b as f32 } else { f32::NAN };
             }
-            let d = |g: &Grid<f32>| g.data()[i] as f64;
-            let (a, b) = principal_curvatures(d(&s.zx), d(&s.zy), d(&s.zxx), d(&s.zxy), d(&s.zyy));
-            (a as f32, b as f32)
-        })
-        .unzip();
+        });
     (Grid::from_vec(w, h, k1), Grid::from_vec(w, h, k2))
+}
+
+/// The rows of a map, in parallel.
+fn rows(g: &Grid<f32>, w: usize) -> rayon::slice::Chunks<'_, f32> {
+    g.data().par_chunks(w)
 }
 
 #[cfg(test)]

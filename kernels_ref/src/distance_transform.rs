@@ -115,13 +115,7 @@ pub fn nearest_feature(features: &Mask) -> NearestFeature {
         .enumerate()
         .for_each_init(Envelope::default, |env, (y, (d_row, n_row))| {
             let rows = column_rows.row(y);
-            // f(q) = squared vertical distance from (q, y) to the nearest feature of column q.
-            env.f.clear();
-            env.f.extend(
-                rows.iter()
-                    .map(|&r| (r != u32::MAX).then(|| square((r as usize).abs_diff(y) as i64))),
-            );
-            env.argmin();
+            env.nearest_in_row(rows, y);
             for (x, &q) in env.best.iter().enumerate() {
                 if q != usize::MAX {
                     let r = rows[q] as usize;
@@ -162,6 +156,46 @@ pub fn nearest_feature_for(features: &Mask, queries: &Mask) -> Grid<u32> {
             }
         }
     }
+    out
+}
+
+/// [`nearest_feature_for`] at the `queries` pixels only (`u32::MAX` everywhere else): the
+/// same indices there, without the row step on rows that hold no query or the copy of the
+/// whole box. What TSD reads: the nearest contour pixel of each ridge pixel.
+///
+/// ```
+/// use kernels_ref::distance_transform::{nearest_feature_at, nearest_feature_for};
+/// use kernels_ref::grid::Mask;
+/// let (mut f, mut q) = (Mask::new(10, 10, false), Mask::new(10, 10, false));
+/// f[(2, 3)] = true;
+/// q[(5, 7)] = true;
+/// let at = nearest_feature_at(&f, &q);
+/// assert_eq!(at[(5, 7)], nearest_feature_for(&f, &q)[(5, 7)]);
+/// assert_eq!(at[(2, 3)], u32::MAX); // not a query
+/// ```
+pub fn nearest_feature_at(features: &Mask, queries: &Mask) -> Grid<u32> {
+    let w = features.width();
+    let mut out = Grid::new(w, features.height(), u32::MAX);
+    let Some((x0, y0, x1, y1)) = bounding_box(features, queries) else { return out };
+    let crop = Grid::par_from_fn(x1 - x0, y1 - y0, |x, y| features[(x0 + x, y0 + y)]);
+    let column_rows = nearest_row_in_columns(&crop);
+    out.data_mut()[y0 * w..y1 * w].par_chunks_mut(w).enumerate().for_each_init(
+        Envelope::default,
+        |env, (cy, out_row)| {
+            let wanted = &queries.row(y0 + cy)[x0..x1];
+            if !wanted.contains(&true) {
+                return;
+            }
+            let rows = column_rows.row(cy);
+            env.nearest_in_row(rows, cy);
+            for (cx, (&q, &is_query)) in env.best.iter().zip(wanted).enumerate() {
+                if is_query && q != usize::MAX {
+                    let r = rows[q] as usize;
+                    out_row[x0 + cx] = ((r + y0) * w + q + x0) as u32;
+                }
+            }
+        },
+    );
     out
 }
 
@@ -270,6 +304,17 @@ struct Envelope {
 }
 
 impl Envelope {
+    /// `best[x]`: the column of the nearest feature of pixel `(x, y)`, from `rows[q]`, the
+    /// row of the nearest feature in column `q` (`u32::MAX`: none).
+    fn nearest_in_row(&mut self, rows: &[u32], y: usize) {
+        // f(q) = squared vertical distance from (q, y) to the nearest feature of column q.
+        self.f.clear();
+        self.f.extend(
+            rows.iter().map(|&r| (r != u32::MAX).then(|| square((r as usize).abs_diff(y) as i64))),
+        );
+        self.argmin();
+    }
+
     /// 1-D step of Felzenszwalb & Huttenlocher: the lower envelope of the parabolas
     /// `f[q] + (x - q)^2`, then its argmin at every integer `x`.
     fn argmin(&mut self) {
@@ -388,6 +433,23 @@ mod tests {
                 };
                 prop_assert!(near.data()[i] == u32::MAX || f.data()[near.data()[i] as usize]);
                 prop_assert_eq!(d(near.data()[i]), d(full.nearest.data()[i]));
+            }
+        }
+
+        #[test]
+        fn lookup_at_queries_is_the_cropped_lookup_there_and_unset_elsewhere(
+            (w, h, f, q) in (1usize..30, 1usize..30).prop_flat_map(|(w, h)| (
+                Just(w), Just(h),
+                proptest::collection::vec(proptest::bool::weighted(0.1), w * h),
+                proptest::collection::vec(proptest::bool::weighted(0.2), w * h),
+            ))
+        ) {
+            let (f, q) = (Mask::from_vec(w, h, f), Mask::from_vec(w, h, q));
+            let near = nearest_feature_for(&f, &q);
+            let at = nearest_feature_at(&f, &q);
+            for i in 0..w * h {
+                let expected = if q.data()[i] { near.data()[i] } else { u32::MAX };
+                prop_assert_eq!(at.data()[i], expected, "pixel {}", i);
             }
         }
 

@@ -10,7 +10,7 @@ use kernels_ref::bsp::bsp_descriptors;
 use kernels_ref::bspline_surface::{BSplineSurface, SurfaceMaps};
 use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
-use kernels_ref::distance_transform::nearest_feature_for;
+use kernels_ref::distance_transform::nearest_feature_at;
 use kernels_ref::finddd::{finddd_descriptors, FINDDD_DIMS};
 use kernels_ref::grid::{Grid, Mask};
 use kernels_ref::height_map::{height_map, HeightMap};
@@ -147,7 +147,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
     let contour_map = contours(&laplacian(&surface.zxx, &surface.zyy), &garment, &p.contours);
     t.lap(Stage::Contours);
 
-    let nearest = nearest_feature_for(&contour_map, &ridge_map);
+    let nearest = nearest_feature_at(&contour_map, &ridge_map);
     let tsd = tsd_histogram(&ridge_map, &nearest, &surface.z, &p.tsd);
     drop(nearest);
     t.lap(Stage::Tsd);
