@@ -153,11 +153,14 @@ pub fn fit_table_plane(
         .par_iter()
         .map(|h| {
             let ([a, b, c], d) = (h.normal, h.offset);
-            let points = xs.iter().zip(&ys).zip(&zs);
-            let near = points.map(|((x, y), z)| {
-                ((a * x + b * y + c * z - d).abs() < p.inlier_threshold_mm) as usize
-            });
-            near.sum()
+            let n = xs.len();
+            let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
+            let mut near = 0usize;
+            for i in 0..n {
+                near += ((a * xs[i] + b * ys[i] + c * zs[i] - d).abs() < p.inlier_threshold_mm)
+                    as usize;
+            }
+            near
         })
         .collect();
     let best = (0..hypotheses.len())
@@ -246,9 +249,14 @@ fn candidate_points(
 
 /// The plane minimising the sum of squared perpendicular distances to the `points` that
 /// `inlier` keeps: through their centroid, normal along the covariance's smallest eigenvector.
-/// Filtered in each pass rather than collected: the refits see up to 200 000 points.
-fn total_least_squares(points: &[[f64; 3]], inlier: impl Fn([f64; 3]) -> bool) -> Option<Plane> {
-    let kept = || points.iter().copied().filter(|&q| inlier(q));
+/// The inlier test runs once per point, in parallel; the sums then run in order over the
+/// flags (the refits see up to 200 000 points).
+fn total_least_squares(
+    points: &[[f64; 3]],
+    inlier: impl Fn([f64; 3]) -> bool + Sync,
+) -> Option<Plane> {
+    let flags: Vec<bool> = points.par_iter().map(|&q| inlier(q)).collect();
+    let kept = || points.iter().zip(&flags).filter(|(_, &f)| f).map(|(&q, _)| q);
     let count = kept().count();
     if count < 3 {
         return None;

@@ -16,6 +16,7 @@ use crate::bspline_surface::{BSplineSurface, SurfaceParams};
 use crate::curvature::principal_curvatures;
 use crate::grid::{Grid, Mask};
 use crate::thinning::thin;
+use rayon::prelude::*;
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -108,10 +109,14 @@ pub fn ridge_candidates(classes: &Grid<u8>, garment: &Mask, p: &RidgeParams) -> 
 /// `candidates` of [`ridge_candidates`], thinned.
 pub fn ridges(k2_levels: &[Grid<f32>], candidates: &Mask, p: &RidgeParams) -> Mask {
     let mut kept = candidates.clone();
-    for (i, keep) in kept.data_mut().iter_mut().enumerate() {
-        *keep &=
-            k2_levels.iter().zip(&p.thresholds).any(|(k2, &t)| is_strong_ridge(k2.data()[i], t));
-    }
+    kept.data_mut().par_iter_mut().enumerate().for_each(|(i, keep)| {
+        if *keep {
+            *keep = k2_levels
+                .iter()
+                .zip(&p.thresholds)
+                .any(|(k2, &t)| is_strong_ridge(k2.data()[i], t));
+        }
+    });
     thin(&kept)
 }
 

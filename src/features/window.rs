@@ -85,17 +85,89 @@ pub(crate) fn fit_window(garment: &Mask, margin: usize) -> (usize, usize, usize,
 }
 
 /// Median depth (mm) of the garment's valid pixels (of all valid pixels if the garment has
-/// none), for the pixel footprint.
+/// none), for the pixel footprint: the element of rank `n / 2` in `f32::total_cmp` order.
 pub(crate) fn median_garment_depth(depth: &Grid<f32>, garment: &Mask) -> f64 {
-    let pick = |in_garment: bool| -> Vec<f32> {
-        let pairs = depth.data().iter().zip(garment.data());
-        pairs.filter(|(d, g)| (**g || !in_garment) && d.is_finite()).map(|(d, _)| *d).collect()
+    let pairs = || depth.data().iter().zip(garment.data());
+    let in_garment = pairs().filter(|(d, g)| **g && d.is_finite()).count();
+    let take_all = in_garment == 0;
+    let values = || pairs().filter(move |(d, g)| (**g || take_all) && d.is_finite()).map(|(d, _)| *d);
+    // height_map already refused a frame without valid depth, so there is a value.
+    rank_by_total_order(values, values().count() / 2) as f64
+}
+
+/// The element of rank `k` (0-based) of `values()` in `f32::total_cmp` order, which
+/// `select_nth_unstable_by(k, f32::total_cmp)` would give, by two 16-bit radix passes over
+/// the values instead of a copy and a partition (a 4-MP garment has 1-2 million of them).
+/// `k` must be below the number of values.
+fn rank_by_total_order<I: Iterator<Item = f32>>(values: impl Fn() -> I, k: usize) -> f32 {
+    // Unsigned keys in the order of `total_cmp`: negative values reversed below the positive.
+    let key = |v: f32| {
+        let b = v.to_bits();
+        if b >> 31 == 1 {
+            !b
+        } else {
+            b | 0x8000_0000
+        }
     };
-    let mut z = pick(true);
-    if z.is_empty() {
-        z = pick(false);
+    let mut high = vec![0usize; 1 << 16];
+    for v in values() {
+        high[(key(v) >> 16) as usize] += 1;
     }
-    let mid = z.len() / 2;
-    // height_map already refused a frame without valid depth, so `z` is not empty.
-    *z.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
+    let (top, below) = bucket_of_rank(&high, k);
+    let mut low = vec![0usize; 1 << 16];
+    for v in values().filter(|&v| (key(v) >> 16) as usize == top) {
+        low[(key(v) & 0xFFFF) as usize] += 1;
+    }
+    let (bottom, _) = bucket_of_rank(&low, k - below);
+    let bits = ((top as u32) << 16) | bottom as u32;
+    let b = if bits >> 31 == 1 { bits & 0x7FFF_FFFF } else { !bits };
+    f32::from_bits(b)
+}
+
+/// The bucket holding rank `k` of a histogram, and how many values lie in buckets before it.
+fn bucket_of_rank(counts: &[usize], k: usize) -> (usize, usize) {
+    let mut below = 0;
+    for (bucket, &c) in counts.iter().enumerate() {
+        if k < below + c {
+            return (bucket, below);
+        }
+        below += c;
+    }
+    panic!("rank {k} beyond {below} values");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kernels_ref::rng::SplitMix64;
+
+    #[test]
+    fn rank_by_total_order_is_select_nth() {
+        let mut rng = SplitMix64::new(11);
+        for n in [1usize, 2, 3, 10, 1000, 5001] {
+            // Negative, positive, signed zeros, repeats and extremes.
+            let mut v: Vec<f32> = (0..n)
+                .map(|i| match i % 7 {
+                    0 => -0.0,
+                    1 => 0.0,
+                    2 => 1000.0,
+                    3 => f32::MIN_POSITIVE,
+                    _ => (rng.next_f64() * 4000.0 - 1000.0) as f32,
+                })
+                .collect();
+            for k in [0, n / 2, n - 1] {
+                let got = rank_by_total_order(|| v.iter().copied(), k);
+                let want = *v.select_nth_unstable_by(k, f32::total_cmp).1;
+                assert_eq!(got.to_bits(), want.to_bits(), "n {n} k {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_median_falls_back_to_every_valid_pixel_without_a_garment() {
+        let depth = Grid::from_vec(4, 1, vec![1.0, f32::NAN, 3.0, 2.0]);
+        assert_eq!(median_garment_depth(&depth, &Mask::new(4, 1, false)), 2.0);
+        let garment = Mask::from_vec(4, 1, vec![true, true, false, false]);
+        assert_eq!(median_garment_depth(&depth, &garment), 1.0);
+    }
 }
