@@ -12,8 +12,8 @@ use kernels_ref::bspline_surface::BSplineSurface;
 use kernels_ref::contours::{contours, laplacian};
 use kernels_ref::curvature::curvature_maps;
 use kernels_ref::distance_transform::nearest_feature_at;
-use kernels_ref::height_map::height_map;
 use kernels_ref::finddd::finddd_descriptors;
+use kernels_ref::height_map::height_map;
 use kernels_ref::lbp::lbp_features;
 use kernels_ref::plane::Intrinsics;
 use kernels_ref::ridges::{coarse_level_k2, ridge_candidates, ridges};
@@ -101,7 +101,11 @@ fn stages(c: &mut Criterion) {
             b.iter(|| on_pool_thread(|| dense_features(black_box(d), None, &frame_params).unwrap()))
         });
         group.bench_with_input(BenchmarkId::new("whole_frame", &size), &depth, |b, d| {
-            b.iter(|| on_pool_thread(|| extract_features(black_box(d), None, &frame_params, false).unwrap()))
+            b.iter(|| {
+                on_pool_thread(|| {
+                    extract_features(black_box(d), None, &frame_params, false).unwrap()
+                })
+            })
         });
     }
     group.finish();

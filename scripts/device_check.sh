@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU checks of a machine with a real GPU and no Rust toolchain, in one bounded run:
-# check-gpu on the bundled CTU frames, then the warm server against cold `classify` per frame
+# check-gpu on the bundled CTU frames, `features --profile` per backend and frame size, then
+# the warm server against cold `classify` per frame
 # (scripts/serve_compare.py) for 640x480 and 1632x2464 frames on the GPU and CPU backends.
 #
 #   bash scripts/device_check.sh BINARY MODEL [OUTDIR]
@@ -46,6 +47,19 @@ import sys
 from PIL import Image
 Image.open(sys.argv[1]).resize((1632, 2464), Image.NEAREST).save(sys.argv[2])
 EOF
+
+# The per-frame GPU profile (dispatches, submissions, round trips, bytes each way) and the
+# stage times, on both backends at both sizes; three runs each, the last one warm on disk.
+profile() { # name backend frame
+    step "$1" 120 bash -c 'for i in 1 2 3; do "$0" features "$2" --backend "$1" --profile; done' \
+        "$bin" "$2" "$3"
+}
+profile profile_gpu_640 gpu "$polo"
+profile profile_cpu_640 cpu "$polo"
+if [ -f "$big" ]; then
+    profile profile_gpu_1632 gpu "$big"
+    profile profile_cpu_1632 cpu "$big"
+fi
 
 compare() { # name backend frame rounds requests cold seconds
     step "$1" "$7" python3 scripts/serve_compare.py "$bin" --model "$model" --frame "$3" \

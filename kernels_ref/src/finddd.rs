@@ -353,14 +353,24 @@ fn vote_tables(zx: &Grid<f32>, zy: &Grid<f32>, garment: &Mask) -> Vec<f64> {
             }
         }
     });
-    // ...then down the columns, one row after the other.
-    for y in 1..=h {
-        let (above, rest) = sat.split_at_mut(y * row_len);
-        let above = &above[(y - 1) * row_len..];
-        for (v, a) in rest[..row_len].iter_mut().zip(above) {
-            *v += a;
+    // ...then down the columns: bands of columns in parallel, each walking the rows in order
+    // (every entry adds the same values in the same order as a row-by-row pass).
+    const BAND: usize = 1024;
+    let mut columns: Vec<Vec<&mut [f64]>> =
+        (0..row_len.div_ceil(BAND)).map(|_| Vec::new()).collect();
+    for row in sat.chunks_mut(row_len) {
+        for (band, piece) in columns.iter_mut().zip(row.chunks_mut(BAND)) {
+            band.push(piece);
         }
     }
+    columns.par_iter_mut().for_each(|band| {
+        for y in 1..band.len() {
+            let (above, rest) = band.split_at_mut(y);
+            for (v, a) in rest[0].iter_mut().zip(above[y - 1].iter()) {
+                *v += a;
+            }
+        }
+    });
     sat
 }
 

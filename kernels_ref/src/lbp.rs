@@ -17,8 +17,8 @@
 
 use crate::grid::{Grid, Mask};
 use crate::pyramid::{reduce, reduce_mask};
-use std::borrow::Cow;
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 /// Neighbour offsets `(dx, dy)` for bits 0..7: E, SE, S, SW, W, NW, N, NE (y points down).
 ///

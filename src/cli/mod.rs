@@ -180,6 +180,10 @@ pub struct FeaturesArgs {
     /// method reads them, and they cost about a fifth of a 4-MP frame).
     #[arg(long)]
     pub finddd: bool,
+    /// Add `gpu_traffic` to the JSON: the frame's dispatches, submissions, host round trips
+    /// and bytes uploaded and read back on the GPU backend (null on the CPU).
+    #[arg(long)]
+    pub profile: bool,
     #[command(flatten)]
     pub input: InputArgs,
 }
@@ -254,7 +258,13 @@ fn features(a: &FeaturesArgs) -> Result<()> {
     let mut cameras = crate::camera::CameraTally::default();
     cameras.add(&f.camera, f.width, f.height);
     cameras.print_note();
-    let v = features_json(&f, backend.adapter());
+    let mut v = features_json(&f, backend.adapter());
+    if a.profile {
+        let traffic = serde_json::to_value(f.gpu_traffic).expect("counts serialise");
+        v.as_object_mut()
+            .expect("features JSON is an object")
+            .insert("gpu_traffic".into(), traffic);
+    }
     let text = if a.pretty { serde_json::to_string_pretty(&v) } else { serde_json::to_string(&v) };
     println!("{}", text.expect("JSON values serialise"));
     Ok(())

@@ -183,6 +183,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
         tsd_pairs: tsd.kept,
         backend: "cpu",
         timings_ms: timer.finish(),
+        gpu_traffic: None,
         maps,
     }
 }

@@ -37,6 +37,7 @@ pub fn extract_features(
     keep_maps: bool,
 ) -> Result<FrameFeatures> {
     check_frame(depth, labels)?;
+    let traffic_before = engine.traffic();
     let (w, h) = (depth.width(), depth.height());
     let mut t = StageTimer::new();
     let camera = p.camera_for(w, h);
@@ -175,6 +176,7 @@ pub fn extract_features(
         tsd_pairs: tsd.kept,
         backend: "gpu",
         timings_ms: t.finish(),
+        gpu_traffic: Some(engine.traffic().since(&traffic_before)),
         maps,
     })
 }

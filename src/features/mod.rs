@@ -62,6 +62,8 @@ pub struct FrameFeatures {
     /// (stage, milliseconds): every stage of [`STAGES`], in order, on both backends. Stages
     /// the GPU runs in one submission share its time: the first has it, the others read 0.
     pub timings_ms: Vec<(&'static str, f64)>,
+    /// What the frame sent to and read from the GPU (`None` on the CPU backend).
+    pub gpu_traffic: Option<crate::gpu::GpuTraffic>,
     pub maps: Option<Maps>,
 }
 

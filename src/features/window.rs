@@ -90,7 +90,8 @@ pub(crate) fn median_garment_depth(depth: &Grid<f32>, garment: &Mask) -> f64 {
     let pairs = || depth.data().iter().zip(garment.data());
     let in_garment = pairs().filter(|(d, g)| **g && d.is_finite()).count();
     let take_all = in_garment == 0;
-    let values = || pairs().filter(move |(d, g)| (**g || take_all) && d.is_finite()).map(|(d, _)| *d);
+    let values =
+        || pairs().filter(move |(d, g)| (**g || take_all) && d.is_finite()).map(|(d, _)| *d);
     // height_map already refused a frame without valid depth, so there is a value.
     rank_by_total_order(values, values().count() / 2) as f64
 }

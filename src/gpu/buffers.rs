@@ -186,6 +186,7 @@ impl<'e> Recording<'e> {
                     BufferPool::UNIFORM,
                 )?;
                 engine.queue.write_buffer(buffer.raw(), 0, bytes);
+                engine.traffic.upload(bytes.len());
                 Some(buffer)
             }
             None => None,
@@ -213,6 +214,7 @@ impl<'e> Recording<'e> {
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
         }
+        engine.traffic.dispatch();
         self.in_use.extend(uniform);
         self.in_use.extend(storage.iter().map(|&b| b.clone()));
         Ok(())
@@ -259,6 +261,7 @@ impl<'e> Recording<'e> {
         }
         let scope = engine.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let index = engine.queue.submit([self.encoder.finish()]);
+        engine.traffic.submission();
         if let Some(error) = pollster::block_on(scope.pop()) {
             return Err(Error::device(format!(
                 "GPU {} rejected the {} dispatches: {error}",
@@ -298,6 +301,7 @@ impl Submitted<'_> {
             });
         }
         drop(sender);
+        engine.traffic.round_trip(self.reads.iter().map(|(_, len)| len).sum());
         engine
             .device
             .poll(wgpu::PollType::Wait { submission_index: Some(self.index), timeout: None })

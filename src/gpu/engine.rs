@@ -2,6 +2,7 @@
 //! pool of device buffers reused across frames.
 
 use super::buffers::{BufferPool, DeviceBuffer, Recording};
+use super::traffic::{GpuTraffic, TrafficCounters};
 use crate::error::{Error, Result};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -49,6 +50,8 @@ pub struct GpuEngine {
     /// `CLOTHSORT_GPU_FAULT_AFTER=N` in the environment, submissions after the first `N`
     /// fail with [`Error::Device`] as a lost device would. Unset: `None`, never fails.
     pub(crate) fault_after: Option<FaultAfter>,
+    /// Dispatches, submissions, round trips and bytes each way, for a frame's profile.
+    pub(crate) traffic: TrafficCounters,
 }
 
 /// Counts submissions down to the injected fault (see [`GpuEngine::fault_after`]).
@@ -141,7 +144,13 @@ impl GpuEngine {
             pool: Arc::new(BufferPool::default()),
             max_chunk_pixels,
             fault_after: FaultAfter::from_env(),
+            traffic: TrafficCounters::default(),
         })
+    }
+
+    /// What the engine has sent to and read from the device since it was opened.
+    pub fn traffic(&self) -> GpuTraffic {
+        self.traffic.snapshot()
     }
 
     /// The adapter's name, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)" for lavapipe.
@@ -228,6 +237,7 @@ impl GpuEngine {
         let buffer = self.storage(bytes.len() as u64)?;
         if !bytes.is_empty() {
             self.queue.write_buffer(buffer.raw(), 0, bytes);
+            self.traffic.upload(bytes.len());
         }
         Ok(buffer)
     }
@@ -238,6 +248,7 @@ impl GpuEngine {
         let mut encoder = self.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(buffer.raw(), 0, Some(buffer.padded_len()));
         self.queue.submit([encoder.finish()]);
+        self.traffic.submission();
         Ok(buffer)
     }
 

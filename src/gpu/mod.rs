@@ -29,6 +29,7 @@ pub mod ridges;
 pub mod shape_index;
 pub mod svm_kernel;
 pub mod thinning;
+mod traffic;
 #[cfg(test)]
 mod wgsl_layout;
 
@@ -44,6 +45,7 @@ pub(crate) use majority_filter::si_histogram_from_counts;
 pub use majority_filter::MAX_MAJORITY_RADIUS;
 pub use shape_index::{DerivativeMaps, ShapeIndexMaps};
 pub use svm_kernel::GpuSupportVectors;
+pub use traffic::GpuTraffic;
 
 /// The engine for a test that needs the GPU: a missing adapter fails the test unless
 /// `CLOTHSORT_SKIP_GPU_TESTS=1` says, explicitly, that this machine has none (then `None`,

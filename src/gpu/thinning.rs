@@ -307,6 +307,7 @@ fn guo_hall_rounds<'e>(
             words[y * wpr + x / 32] &= !(1 << (x % 32));
         }
         engine.queue.write_buffer(packed.raw(), 0, bytemuck::cast_slice(&words));
+        engine.traffic.upload(4 * words.len());
         batch = LATER_ROUND_BATCH;
     }
 }

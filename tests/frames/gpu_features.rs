@@ -194,3 +194,33 @@ fn a_second_frame_reuses_the_first_frames_buffers() {
     assert_eq!(first.blocks, second.blocks);
     assert_eq!(first.bsp, second.bsp);
 }
+
+#[test]
+fn a_gpu_frame_counts_its_dispatches_round_trips_and_bytes() {
+    let Some(gpu) = common::gpu_or_skip() else { return };
+    let first = features(&gpu, "cloD01158", false);
+    let t = first.gpu_traffic.expect("a GPU frame has a traffic profile");
+    let frame_bytes = 4 * (first.width * first.height) as u64;
+    // The depth goes up and the height above the plane comes back (f32 each), among others.
+    assert!(t.bytes_uploaded >= frame_bytes, "{t:?}");
+    assert!(t.bytes_read_back >= frame_bytes, "{t:?}");
+    assert!(t.dispatches >= STAGES.len() as u64, "{t:?}");
+    assert!(t.submissions >= t.round_trips && t.round_trips >= 2, "{t:?}");
+    // Counted per frame, not since the engine opened: a second frame counts the same.
+    assert_eq!(features(&gpu, "cloD01158", false).gpu_traffic, Some(t));
+    assert_eq!(features(&Backend::cpu(), "cloD01158", false).gpu_traffic, None);
+    let profile = |backend: &str| -> serde_json::Value {
+        let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
+            .args(["features", "--profile", "--backend", backend])
+            .arg(frame("cloD01158"))
+            .output()
+            .expect("the binary runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["gpu_traffic"].clone()
+    };
+    let g = profile("gpu");
+    assert_eq!(g["dispatches"], t.dispatches, "{g}");
+    assert_eq!(g["round_trips"], t.round_trips, "{g}");
+    assert_eq!(g["bytes_read_back"], t.bytes_read_back, "{g}");
+    assert!(profile("cpu").is_null());
+}
