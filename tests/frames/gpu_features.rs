@@ -211,7 +211,8 @@ fn a_gpu_frame_counts_its_dispatches_round_trips_and_bytes() {
     assert_eq!(features(&Backend::cpu(), "cloD01158", false).gpu_traffic, None);
     let profile = |backend: &str| -> serde_json::Value {
         let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
-            .args(["features", "--profile", "--backend", backend])
+            // FINDDD on, as in the library's default parameters above.
+            .args(["features", "--profile", "--finddd", "--backend", backend])
             .arg(frame("cloD01158"))
             .output()
             .expect("the binary runs");
