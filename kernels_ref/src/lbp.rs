@@ -68,15 +68,21 @@ pub fn lbp_code(img: &Grid<f32>, x: usize, y: usize, tolerance_mm: f32) -> Optio
     // `c + 0.0` equals `c` under `>` for every f32 (including -0.0, infinities and NaN), so the
     // default tolerance changes no code.
     let threshold = img[(x, y)] + tolerance_mm;
+    let at = |dx: isize, dy: isize| img[((x as isize + dx) as usize, (y as isize + dy) as usize)];
+    Some(code_above(threshold, at))
+}
+
+/// The code whose bit `i` is set when the neighbour at `LBP_OFFSETS[i]` (`neighbour(dx, dy)`)
+/// is above `threshold`.
+#[inline(always)]
+fn code_above(threshold: f32, neighbour: impl Fn(isize, isize) -> f32) -> u8 {
     let mut code = 0u8;
     for (bit, &(dx, dy)) in LBP_OFFSETS.iter().enumerate() {
-        let nx = (x as isize + dx) as usize;
-        let ny = (y as isize + dy) as usize;
-        if img[(nx, ny)] > threshold {
+        if neighbour(dx, dy) > threshold {
             code |= 1 << bit;
         }
     }
-    Some(code)
+    code
 }
 
 /// The 58-bin index of one code, as a compile-time computation (see `lbp_bin`).
@@ -149,12 +155,13 @@ pub fn lbp_bin_table() -> [u8; 256] {
 pub fn lbp_histogram(img: &Grid<f32>, mask: &Mask, tolerance_mm: f32) -> [u32; LBP_BINS] {
     debug_assert!(img.same_shape(mask), "LBP mask must match the image shape");
     // Rows in parallel; integer counts add up the same in any order.
+    let on_slices = mask.same_shape(img);
     (0..img.height())
         .into_par_iter()
         .fold(
             || [0u32; LBP_BINS],
             |mut hist, y| {
-                if mask.same_shape(img) && y > 0 && y + 1 < img.height() {
+                if on_slices && y > 0 && y + 1 < img.height() {
                     interior_row_counts(img, mask.row(y), y, tolerance_mm, &mut hist);
                     return hist;
                 }
@@ -195,15 +202,8 @@ fn interior_row_counts(
         if !mask_row[x] {
             continue;
         }
-        let threshold = rows[1][x] + tolerance_mm;
-        let mut code = 0u8;
-        for (bit, &(dx, dy)) in LBP_OFFSETS.iter().enumerate() {
-            let v = rows[(1 + dy) as usize][(x as isize + dx) as usize];
-            if v > threshold {
-                code |= 1 << bit;
-            }
-        }
-        hist[lbp_bin(code) as usize] += 1;
+        let at = |dx: isize, dy: isize| rows[(1 + dy) as usize][(x as isize + dx) as usize];
+        hist[lbp_bin(code_above(rows[1][x] + tolerance_mm, at)) as usize] += 1;
     }
 }
 

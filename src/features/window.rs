@@ -92,8 +92,9 @@ pub(crate) fn median_garment_depth(depth: &Grid<f32>, garment: &Mask) -> f64 {
     let take_all = in_garment == 0;
     let values =
         || pairs().filter(move |(d, g)| (**g || take_all) && d.is_finite()).map(|(d, _)| *d);
+    let n = if take_all { values().count() } else { in_garment };
     // height_map already refused a frame without valid depth, so there is a value.
-    rank_by_total_order(values, values().count() / 2) as f64
+    rank_by_total_order(values, n / 2) as f64
 }
 
 /// The element of rank `k` (0-based) of `values()` in `f32::total_cmp` order, which
