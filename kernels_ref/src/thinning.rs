@@ -39,14 +39,19 @@ fn thin_counting_forced(mask: &Mask) -> (Mask, usize) {
     let mut out = mask.clone();
     let mut forced = 0;
     // The 2x2 cleanup can expose pixels Guo-Hall would delete, so alternate until neither
-    // changes anything; that also makes `thin` idempotent.
+    // changes anything; that also makes `thin` idempotent. After the first round Guo-Hall
+    // starts from the neighbours of the cleanup's removals: every other pixel kept the
+    // neighbourhood with which Guo-Hall had just left it, so it still cannot be deleted.
+    let mut around: Option<Vec<(usize, usize)>> = None;
     loop {
-        guo_hall(&mut out);
+        guo_hall(&mut out, around.as_deref());
         let live = set_pixels(&out);
-        forced += remove_2x2_blocks(&mut out, &live);
-        if out.count() == live.len() {
+        let (removed, cut) = remove_2x2_blocks(&mut out, &live);
+        forced += cut;
+        if removed.is_empty() {
             break;
         }
+        around = Some(removed.iter().flat_map(|&(x, y)| neighbour_coords(&out, x, y)).collect());
     }
     (out, forced)
 }
@@ -60,15 +65,22 @@ fn set_pixels(mask: &Mask) -> Vec<(usize, usize)> {
 /// Guo-Hall subiterations until nothing changes. A pixel whose 8 neighbours are all set is
 /// never deleted, so each subiteration visits only the set pixels on the region's border;
 /// deleting a pixel puts its set neighbours on the border. The result is the same as visiting
-/// every set pixel each time, at a fraction of the cost for thick regions.
-fn guo_hall(mask: &mut Mask) {
+/// every set pixel each time, at a fraction of the cost for thick regions. With `start`, the
+/// first border is the set pixels among `start` (see [`thin_counting_forced`]) instead of
+/// every set pixel.
+fn guo_hall(mask: &mut Mask, start: Option<&[(usize, usize)]>) {
     let mut queued = Mask::new(mask.width(), mask.height(), false);
-    let mut border: Vec<(usize, usize)> = set_pixels(mask)
-        .into_iter()
-        .filter(|&(x, y)| neighbours(mask, x, y).contains(&false))
-        .collect();
-    for &p in &border {
-        queued[p] = true;
+    let candidates = match start {
+        Some(pixels) => pixels.to_vec(),
+        None => set_pixels(mask),
+    };
+    let mut border = Vec::new();
+    for p in candidates {
+        let (x, y) = p;
+        if mask[p] && !queued[p] && neighbours(mask, x, y).contains(&false) {
+            queued[p] = true;
+            border.push(p);
+        }
     }
     loop {
         let mut changed = false;
@@ -159,9 +171,10 @@ fn guo_hall_deletes(n: &[bool; 8], sub: Subiteration) -> bool {
 /// Sequential cleanup: deletes one pixel of every full 2x2 block, preferring a simple one.
 /// Blocks are visited by their lower-right pixel in raster order (`live` lists the set pixels
 /// in raster order). Deleting never creates a block, so one pass leaves none. Returns the
-/// number of blocks that had no simple pixel (a curve was cut there).
-fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> usize {
+/// deleted pixels and the number of blocks that had no simple pixel (a curve was cut there).
+fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> (Vec<(usize, usize)>, usize) {
     let mut forced = 0;
+    let mut removed = Vec::new();
     for &(x, y) in live {
         if x == 0 || y == 0 {
             continue;
@@ -177,8 +190,9 @@ fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> usize {
             block[0]
         });
         mask[victim] = false;
+        removed.push(victim);
     }
-    forced
+    (removed, forced)
 }
 
 #[cfg(test)]
@@ -288,8 +302,38 @@ mod tests {
             })
     }
 
+    /// `thin` as it was before 2026-12-25: every round of Guo-Hall starts from every set
+    /// pixel. The rounds after the first now start from the cleanup's removals only.
+    fn thin_reference(mask: &Mask) -> Mask {
+        let mut out = mask.clone();
+        loop {
+            guo_hall(&mut out, None);
+            let live = set_pixels(&out);
+            if remove_2x2_blocks(&mut out, &live).0.is_empty() {
+                return out;
+            }
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]
+        #[test]
+        fn later_rounds_from_the_removals_thin_as_the_full_rounds(m in arb_blobs()) {
+            prop_assert_eq!(thin(&m), thin_reference(&m));
+        }
+
+        /// Dense random masks: Guo-Hall leaves many 2x2 blocks in them, so the cleanup
+        /// removes pixels and further rounds run (the blobs above rarely need them).
+        #[test]
+        fn later_rounds_agree_on_dense_random_masks(
+            (w, h, bits) in (2usize..24, 2usize..24).prop_flat_map(|(w, h)| (
+                Just(w), Just(h), proptest::collection::vec(proptest::bool::weighted(0.6), w * h),
+            ))
+        ) {
+            let m = Mask::from_vec(w, h, bits);
+            prop_assert_eq!(thin(&m), thin_reference(&m));
+        }
+
         #[test]
         fn thinning_properties(m in arb_blobs()) {
             let (s, forced) = thin_counting_forced(&m);
