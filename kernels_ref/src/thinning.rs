@@ -17,6 +17,8 @@
 //!
 //! Pixels outside the image count as unset.
 
+use std::sync::LazyLock;
+
 use crate::grid::Mask;
 
 /// Thins `mask` to one-pixel-wide 8-connected curves: the result is a subset of `mask` with no
@@ -56,10 +58,20 @@ fn thin_counting_forced(mask: &Mask) -> (Mask, usize) {
     (out, forced)
 }
 
-/// Set pixels in raster order.
+/// Set pixels in raster order. Curves are sparse, so runs of 32 unset pixels are skipped with
+/// one test (a fold that vectorises).
 fn set_pixels(mask: &Mask) -> Vec<(usize, usize)> {
-    let w = mask.width();
-    (0..mask.len()).filter(|&i| mask.data()[i]).map(|i| (i % w, i / w)).collect()
+    const RUN: usize = 32;
+    let mut pixels = Vec::new();
+    for y in 0..mask.height() {
+        for (c, run) in mask.row(y).chunks(RUN).enumerate() {
+            if run.iter().fold(false, |any, &set| any | set) {
+                let set = run.iter().enumerate().filter(|(_, &set)| set);
+                pixels.extend(set.map(|(x, _)| (c * RUN + x, y)));
+            }
+        }
+    }
+    pixels
 }
 
 /// Guo-Hall subiterations until nothing changes. A pixel whose 8 neighbours are all set is
@@ -77,7 +89,7 @@ fn guo_hall(mask: &mut Mask, start: Option<&[(usize, usize)]>) {
     let mut border = Vec::new();
     for p in candidates {
         let (x, y) = p;
-        if mask[p] && !queued[p] && neighbours(mask, x, y).contains(&false) {
+        if mask[p] && !queued[p] && neighbour_bits(mask, x, y) != ALL_SET {
             queued[p] = true;
             border.push(p);
         }
@@ -87,7 +99,7 @@ fn guo_hall(mask: &mut Mask, start: Option<&[(usize, usize)]>) {
         for sub in [Subiteration::First, Subiteration::Second] {
             let doomed: Vec<bool> = border
                 .iter()
-                .map(|&(x, y)| guo_hall_deletes(&neighbours(mask, x, y), sub))
+                .map(|&(x, y)| RULES[neighbour_bits(mask, x, y) as usize] & sub.rule_bit() != 0)
                 .collect();
             let mut exposed = Vec::new();
             for (&(x, y), &d) in border.iter().zip(&doomed) {
@@ -126,6 +138,51 @@ fn neighbour_coords(mask: &Mask, x: usize, y: usize) -> impl Iterator<Item = (us
 enum Subiteration {
     First,
     Second,
+}
+
+impl Subiteration {
+    /// The bit of [`RULES`] that says whether this subiteration deletes the pixel.
+    fn rule_bit(self) -> u8 {
+        match self {
+            Subiteration::First => DELETED_FIRST,
+            Subiteration::Second => DELETED_SECOND,
+        }
+    }
+}
+
+/// [`neighbour_bits`] of a pixel whose 8 neighbours are all set.
+const ALL_SET: u8 = 0xff;
+/// [`RULES`] bits: the pixel is simple (crossing number 1); Guo-Hall's first or second
+/// subiteration deletes it.
+const SIMPLE: u8 = 1;
+const DELETED_FIRST: u8 = 2;
+const DELETED_SECOND: u8 = 4;
+
+/// The thinning rules of every neighbourhood, indexed by [`neighbour_bits`]: the tests on the
+/// 8 neighbours are evaluated once per pattern instead of once per visit.
+static RULES: LazyLock<[u8; 256]> = LazyLock::new(|| {
+    std::array::from_fn(|code| {
+        let n = std::array::from_fn(|k| code >> k & 1 == 1);
+        let bit = |set: bool, b: u8| if set { b } else { 0 };
+        bit(crossing_number(&n) == 1, SIMPLE)
+            | bit(guo_hall_deletes(&n, Subiteration::First), DELETED_FIRST)
+            | bit(guo_hall_deletes(&n, Subiteration::Second), DELETED_SECOND)
+    })
+});
+
+/// [`neighbours`] packed into a byte, bit `k` for neighbour `k`. Away from the border the 8
+/// pixels are read straight from the three rows.
+fn neighbour_bits(mask: &Mask, x: usize, y: usize) -> u8 {
+    let w = mask.width();
+    if x == 0 || y == 0 || x + 1 >= w || y + 1 >= mask.height() {
+        let n = neighbours(mask, x, y);
+        return (0..8).map(|k| (n[k] as u8) << k).sum();
+    }
+    let d = mask.data();
+    let (up, mid, down) =
+        (&d[(y - 1) * w + x - 1..][..3], &d[y * w + x - 1..][..3], &d[(y + 1) * w + x - 1..][..3]);
+    let n = [up[1], up[2], mid[2], down[2], down[1], down[0], mid[0], up[0]];
+    (0..8).map(|k| (n[k] as u8) << k).sum()
 }
 
 /// The 8 neighbours of `(x, y)` clockwise from north: `[N, NE, E, SE, S, SW, W, NW]`
@@ -183,8 +240,10 @@ fn remove_2x2_blocks(mask: &mut Mask, live: &[(usize, usize)]) -> (Vec<(usize, u
         if !block.iter().all(|&p| mask[p]) {
             continue;
         }
-        let simple =
-            block.iter().copied().find(|&(bx, by)| crossing_number(&neighbours(mask, bx, by)) == 1);
+        let simple = block
+            .iter()
+            .copied()
+            .find(|&(bx, by)| RULES[neighbour_bits(mask, bx, by) as usize] & SIMPLE != 0);
         let victim = simple.unwrap_or_else(|| {
             forced += 1;
             block[0]
@@ -210,6 +269,26 @@ mod tests {
 
     fn is_subset(a: &Mask, b: &Mask) -> bool {
         a.data().iter().zip(b.data()).all(|(&p, &q)| !p || q)
+    }
+
+    #[test]
+    fn neighbour_bits_pack_the_neighbours_inside_and_on_the_border() {
+        // Every pattern around the centre of a 3x3 mask (the border path) and of a 5x5 mask
+        // (the interior path) packs to its own code, bit k for neighbour k.
+        const CLOCKWISE: [(usize, usize); 8] =
+            [(1, 0), (2, 0), (2, 1), (2, 2), (1, 2), (0, 2), (0, 1), (0, 0)];
+        for code in 0..256usize {
+            let small = Mask::from_fn(3, 3, |x, y| {
+                CLOCKWISE.iter().position(|&p| p == (x, y)).is_some_and(|k| code >> k & 1 == 1)
+            });
+            let large = small.uncrop(1, 1, 5, 5, false);
+            assert_eq!(neighbour_bits(&small, 1, 1) as usize, code);
+            assert_eq!(neighbour_bits(&large, 2, 2) as usize, code);
+            let n = neighbours(&large, 2, 2);
+            assert_eq!(RULES[code] & SIMPLE != 0, crossing_number(&n) == 1);
+        }
+        // A pixel in the corner has five neighbours outside the image: unset.
+        assert_eq!(neighbour_bits(&Mask::new(2, 2, true), 0, 0), 0b0001_1100);
     }
 
     #[test]
