@@ -7,7 +7,7 @@ use super::png_in::read_up_to;
 use super::source::{Reader, Source};
 use crate::error::{Error, Result};
 use kernels_ref::grid::Grid;
-use npyz::{DType, Deserialize, NpyFile, Order, TypeChar};
+use npyz::{DType, Endianness, NpyFile, Order, TypeChar};
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
@@ -86,12 +86,18 @@ pub(crate) fn read_npy_raw(
         ));
     }
     let order = npy.order();
+    let big = matches!(&dtype, DType::Plain(ts) if ts.endianness() == Endianness::Big);
     let (w, h) = (width as usize, height as usize);
-    let raw = match (kind, item_size) {
-        (TypeChar::Float, 4) => RawDepth::F32(read_values(path, npy, order, w, h)?),
-        (TypeChar::Float, _) => RawDepth::F64(read_values(path, npy, order, w, h)?),
-        (TypeChar::Uint, _) => RawDepth::U16(read_values(path, npy, order, w, h)?),
-        _ => RawDepth::I32(read_values(path, npy, order, w, h)?),
+    let values = Values { path, npy, order, w, h };
+    let raw = match (kind, item_size, big) {
+        (TypeChar::Float, 4, false) => RawDepth::F32(values.read(f32::from_le_bytes)?),
+        (TypeChar::Float, 4, true) => RawDepth::F32(values.read(f32::from_be_bytes)?),
+        (TypeChar::Float, _, false) => RawDepth::F64(values.read(f64::from_le_bytes)?),
+        (TypeChar::Float, _, true) => RawDepth::F64(values.read(f64::from_be_bytes)?),
+        (TypeChar::Uint, _, false) => RawDepth::U16(values.read(u16::from_le_bytes)?),
+        (TypeChar::Uint, _, true) => RawDepth::U16(values.read(u16::from_be_bytes)?),
+        (_, _, false) => RawDepth::I32(values.read(i32::from_le_bytes)?),
+        (_, _, true) => RawDepth::I32(values.read(i32::from_be_bytes)?),
     };
     Ok((w, h, raw))
 }
@@ -152,26 +158,41 @@ fn parse_shape(header: &str) -> Option<Vec<u64>> {
         .collect()
 }
 
-/// Reads `w * h` values stored in `order` into a row-major vector.
-fn read_values<T: Deserialize + Copy>(
-    path: &Path,
-    npy: NpyFile<Reader<'_>>,
+/// The `w * h` values of an opened `.npy` file, stored in `order`.
+struct Values<'p, 'r> {
+    path: &'p Path,
+    npy: NpyFile<Reader<'r>>,
     order: Order,
     w: usize,
     h: usize,
-) -> Result<Vec<T>> {
-    let values: Vec<T> = npy.into_vec().map_err(|e| npy_error(path, e))?;
-    if values.len() != w * h {
-        return Err(Error::decoding(path, "NPY data is shorter than its shape"));
+}
+
+impl Values<'_, '_> {
+    /// Reads the values into a row-major vector, decoding each item's `N` bytes with
+    /// `decode` (the dtype's byte order). The data is read in blocks of bytes rather than
+    /// one `read_exact` per value (npyz's `into_vec`), which cost ~130 instructions a value
+    /// (callgrind, 2026-12-25: a tenth of a 4-MP `features` run).
+    fn read<T: Copy, const N: usize>(self, decode: fn([u8; N]) -> T) -> Result<Vec<T>> {
+        const BLOCK: usize = 1 << 16;
+        let Values { path, npy, order, w, h } = self;
+        let mut reader = npy.into_inner();
+        let mut values = Vec::with_capacity(w * h);
+        let mut block = vec![0u8; BLOCK * N];
+        while values.len() < w * h {
+            let bytes = &mut block[..(w * h - values.len()).min(BLOCK) * N];
+            reader.read_exact(bytes).map_err(|e| npy_error(path, e))?;
+            let items = bytes.chunks_exact(N).map(|item| decode(item.try_into().expect("N bytes")));
+            values.extend(items);
+        }
+        Ok(match order {
+            Order::C => values,
+            // Fortran order stores column x at values[x * h..(x + 1) * h].
+            Order::Fortran => (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .map(|(x, y)| values[x * h + y])
+                .collect(),
+        })
     }
-    Ok(match order {
-        Order::C => values,
-        // Fortran order stores column x at values[x * h..(x + 1) * h].
-        Order::Fortran => (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .map(|(x, y)| values[x * h + y])
-            .collect(),
-    })
 }
 
 /// Maps npyz's I/O errors: an early end of file is truncation, other bad content corruption.
@@ -207,8 +228,9 @@ pub fn read_npy_matrix_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
             ),
         ));
     }
-    let values: Vec<f32> = npy.into_vec().map_err(|e| npy_error(path, e))?;
-    Ok((rows as usize, cols as usize, values))
+    let (rows, cols) = (rows as usize, cols as usize);
+    let values = Values { path, npy, order: Order::C, w: cols, h: rows };
+    Ok((rows, cols, values.read(f32::from_le_bytes)?))
 }
 
 /// Writes `grid` as a little-endian float32 `.npy` of shape `(height, width)`, atomically.

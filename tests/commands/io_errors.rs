@@ -183,6 +183,26 @@ fn npy_dtypes_orders_and_byte_orders() {
     assert_eq!((depth.width(), depth.height()), (3, 2));
     assert_mm(&depth, &[f32::NAN, 500.0, f32::NAN, 7.0, 2.0, 900.0]);
 
+    // Every dtype in big-endian byte order.
+    let f8be: Vec<u8> = f32s.iter().flat_map(|&v| f64::from(v).to_be_bytes()).collect();
+    let path = write_file(dir.path(), "f8be.npy", &npy_bytes(">f8", false, "(2, 3)", &f8be));
+    assert_mm(&read_depth(&path, &opts()).unwrap(), &want);
+    let u2be: Vec<u8> = [0u16, 500, 1, 0, 2, 900].iter().flat_map(|v| v.to_be_bytes()).collect();
+    let path = write_file(dir.path(), "u2be.npy", &npy_bytes(">u2", false, "(2, 3)", &u2be));
+    assert_mm(&read_depth(&path, &opts()).unwrap(), &[f32::NAN, 500.0, 1.0, f32::NAN, 2.0, 900.0]);
+    let i4be: Vec<u8> = [0i32, 500, -1, 7, 2, 900].iter().flat_map(|v| v.to_be_bytes()).collect();
+    let path = write_file(dir.path(), "i4be.npy", &npy_bytes(">i4", false, "(2, 3)", &i4be));
+    assert_mm(&read_depth(&path, &opts()).unwrap(), &[f32::NAN, 500.0, f32::NAN, 7.0, 2.0, 900.0]);
+
+    // More values than one read block (65 536): every value lands in its place.
+    let (w, h) = (300usize, 250usize);
+    let many: Vec<f32> = (0..w * h).map(|i| 1.0 + i as f32).collect();
+    let bytes: Vec<u8> = many.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let path = write_file(dir.path(), "many.npy", &npy_bytes("<f4", false, "(250, 300)", &bytes));
+    let depth = read_depth(&path, &opts()).unwrap();
+    assert_eq!((depth.width(), depth.height()), (w, h));
+    assert_mm(&depth, &many);
+
     // Fortran order stores columns; the reader must hand back the same (y, x) layout.
     let columns = [0.0f32, f32::NAN, 500.0, 2.0, 1.5, 900.0];
     let f: Vec<u8> = columns.iter().flat_map(|v| v.to_le_bytes()).collect();
