@@ -181,7 +181,9 @@ pub struct FeaturesArgs {
     #[arg(long)]
     pub finddd: bool,
     /// Add `gpu_traffic` to the JSON: the frame's dispatches, submissions, host round trips
-    /// and bytes uploaded and read back on the GPU backend (null on the CPU).
+    /// and bytes uploaded and read back on the GPU backend (null on the CPU); and
+    /// `gpu_pass_ms`: each stage's passes and their device time from timestamp queries
+    /// (null on the CPU and on adapters without timestamps).
     #[arg(long)]
     pub profile: bool,
     #[command(flatten)]
@@ -249,6 +251,9 @@ fn features(a: &FeaturesArgs) -> Result<()> {
         .with_lens(a.input.lens.lens()?)
         .with_finddd(a.finddd);
     let backend = Backend::open(a.input.backend)?;
+    if let Some(engine) = backend.engine() {
+        engine.set_pass_timing(a.profile);
+    }
     let read = a.input.read.read_options();
     let f =
         features_of_files(&backend, &a.depth, a.mask.as_deref(), &read, &params, a.maps.is_some())?;
@@ -261,9 +266,10 @@ fn features(a: &FeaturesArgs) -> Result<()> {
     let mut v = features_json(&f, backend.adapter());
     if a.profile {
         let traffic = serde_json::to_value(f.gpu_traffic).expect("counts serialise");
-        v.as_object_mut()
-            .expect("features JSON is an object")
-            .insert("gpu_traffic".into(), traffic);
+        let passes = serde_json::to_value(&f.gpu_pass_times).expect("times serialise");
+        let object = v.as_object_mut().expect("features JSON is an object");
+        object.insert("gpu_traffic".into(), traffic);
+        object.insert("gpu_pass_ms".into(), passes);
     }
     let text = if a.pretty { serde_json::to_string_pretty(&v) } else { serde_json::to_string(&v) };
     println!("{}", text.expect("JSON values serialise"));

@@ -184,6 +184,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
         backend: "cpu",
         timings_ms: timer.finish(),
         gpu_traffic: None,
+        gpu_pass_times: None,
         maps,
     }
 }

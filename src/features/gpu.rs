@@ -38,6 +38,7 @@ pub fn extract_features(
 ) -> Result<FrameFeatures> {
     check_frame(depth, labels)?;
     let traffic_before = engine.traffic();
+    let passes_before = engine.pass_times()?;
     let (w, h) = (depth.width(), depth.height());
     let mut t = StageTimer::new();
     let camera = p.camera_for(w, h);
@@ -177,6 +178,10 @@ pub fn extract_features(
         backend: "gpu",
         timings_ms: t.finish(),
         gpu_traffic: Some(engine.traffic().since(&traffic_before)),
+        gpu_pass_times: match passes_before {
+            Some(before) => engine.pass_times()?.map(|now| now.since(&before)),
+            None => None,
+        },
         maps,
     })
 }

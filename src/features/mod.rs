@@ -64,6 +64,9 @@ pub struct FrameFeatures {
     pub timings_ms: Vec<(&'static str, f64)>,
     /// What the frame sent to and read from the GPU (`None` on the CPU backend).
     pub gpu_traffic: Option<crate::gpu::GpuTraffic>,
+    /// Device time of the frame's compute passes by stage, when the engine times passes
+    /// ([`crate::gpu::GpuEngine::set_pass_timing`]); `None` otherwise and on the CPU.
+    pub gpu_pass_times: Option<crate::gpu::GpuPassTimes>,
     pub maps: Option<Maps>,
 }
 

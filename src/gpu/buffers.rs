@@ -6,6 +6,7 @@
 //! the pool, so the next frame of the same size allocates nothing.
 
 use super::engine::GpuEngine;
+use super::pass_timing::{PendingPasses, PASSES_PER_SET};
 use crate::error::{Error, Result};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -25,7 +26,7 @@ impl BufferPool {
     pub(crate) const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
         .union(wgpu::BufferUsages::COPY_SRC)
         .union(wgpu::BufferUsages::COPY_DST);
-    const READ_BACK: wgpu::BufferUsages =
+    pub(crate) const READ_BACK: wgpu::BufferUsages =
         wgpu::BufferUsages::MAP_READ.union(wgpu::BufferUsages::COPY_DST);
     const UNIFORM: wgpu::BufferUsages =
         wgpu::BufferUsages::UNIFORM.union(wgpu::BufferUsages::COPY_DST);
@@ -156,6 +157,9 @@ pub(crate) struct Recording<'e> {
     /// submission so that the pool cannot reuse one the GPU has still to read.
     in_use: Vec<DeviceBuffer>,
     reads: Vec<(DeviceBuffer, u64)>,
+    /// With pass timing on: the query sets the passes write their timestamps to, and how
+    /// many passes wrote.
+    timestamps: Option<(Vec<wgpu::QuerySet>, u32)>,
 }
 
 impl<'e> Recording<'e> {
@@ -163,7 +167,8 @@ impl<'e> Recording<'e> {
         let encoder = engine
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
-        Recording { engine, label, encoder, in_use: Vec::new(), reads: Vec::new() }
+        let timestamps = engine.pass_timing().then(|| (Vec::new(), 0));
+        Recording { engine, label, encoder, in_use: Vec::new(), reads: Vec::new(), timestamps }
     }
 
     /// Records one dispatch of `pipeline` over `workgroups`. Bindings follow the shader's
@@ -205,10 +210,31 @@ impl<'e> Recording<'e> {
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
         });
+        // With timing on, pass k writes timestamps 2k and 2k + 1 of its set.
+        let timestamp_writes = self.timestamps.as_mut().map(|(sets, passes)| {
+            let slot = *passes % PASSES_PER_SET;
+            if slot == 0 {
+                sets.push(engine.device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some(self.label),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: 2 * PASSES_PER_SET,
+                }));
+            }
+            *passes += 1;
+            (sets.len() - 1, slot)
+        });
         {
+            let timestamp_writes = timestamp_writes.map(|(set, slot)| {
+                let sets = &self.timestamps.as_ref().expect("timing is on").0;
+                wgpu::ComputePassTimestampWrites {
+                    query_set: &sets[set],
+                    beginning_of_pass_write_index: Some(2 * slot),
+                    end_of_pass_write_index: Some(2 * slot + 1),
+                }
+            });
             let mut pass = self.encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(self.label),
-                timestamp_writes: None,
+                timestamp_writes,
             });
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &bind_group, &[]);
@@ -249,9 +275,39 @@ impl<'e> Recording<'e> {
         Ok(self.reads.len() - 1)
     }
 
-    /// Submits the recording without waiting: the device works while the host goes on.
-    pub(crate) fn submit(self) -> Result<Submitted<'e>> {
+    /// Resolves the passes' timestamps into mappable buffers at the end of the recording.
+    fn resolve_timestamps(&mut self) -> Result<Option<PendingPasses>> {
         let engine = self.engine;
+        let Some((sets, passes)) = self.timestamps.take().filter(|(_, passes)| *passes > 0) else {
+            return Ok(None);
+        };
+        let mut staging = Vec::with_capacity(sets.len());
+        for (k, set) in sets.iter().enumerate() {
+            let queries = 2 * (passes - k as u32 * PASSES_PER_SET).min(PASSES_PER_SET);
+            let bytes = u64::from(queries) * 8;
+            let resolved = engine.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("clothsort timestamps"),
+                size: bytes,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            self.encoder.resolve_query_set(set, 0..queries, &resolved, 0);
+            let copy = engine.pool.take(
+                &engine.device,
+                bytes,
+                engine.limits.max_buffer_size,
+                BufferPool::READ_BACK,
+            )?;
+            self.encoder.copy_buffer_to_buffer(&resolved, 0, copy.raw(), 0, bytes);
+            staging.push(copy);
+        }
+        Ok(Some(PendingPasses { label: self.label, passes, staging }))
+    }
+
+    /// Submits the recording without waiting: the device works while the host goes on.
+    pub(crate) fn submit(mut self) -> Result<Submitted<'e>> {
+        let engine = self.engine;
+        let timed = self.resolve_timestamps()?;
         if engine.fault_after.as_ref().is_some_and(|f| f.trips()) {
             return Err(Error::device(format!(
                 "GPU device {} lost (injected by CLOTHSORT_GPU_FAULT_AFTER) at the {} dispatches",
@@ -271,6 +327,9 @@ impl<'e> Recording<'e> {
         }
         // Later writes to these buffers are queued after this submission: safe to reuse.
         drop(self.in_use);
+        if let Some(timed) = timed {
+            engine.passes_submitted(timed);
+        }
         Ok(Submitted { engine, index, reads: self.reads })
     }
 

@@ -2,9 +2,11 @@
 //! pool of device buffers reused across frames.
 
 use super::buffers::{BufferPool, DeviceBuffer, Recording};
+use super::pass_timing::{pass_time, GpuPassTimes, PendingPasses};
 use super::traffic::{GpuTraffic, TrafficCounters};
 use crate::error::{Error, Result};
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// One WGSL file of `shaders/`, named like its `kernels_ref` twin.
@@ -52,6 +54,13 @@ pub struct GpuEngine {
     pub(crate) fault_after: Option<FaultAfter>,
     /// Dispatches, submissions, round trips and bytes each way, for a frame's profile.
     pub(crate) traffic: TrafficCounters,
+    /// Whether the device was opened with `TIMESTAMP_QUERY`.
+    has_timestamps: bool,
+    /// Whether recordings time their passes ([`GpuEngine::set_pass_timing`]).
+    pass_timing: AtomicBool,
+    /// Recordings submitted with timestamps not yet read, and the times read so far.
+    pending_passes: Mutex<Vec<PendingPasses>>,
+    pass_totals: Mutex<GpuPassTimes>,
 }
 
 /// Counts submissions down to the injected fault (see [`GpuEngine::fault_after`]).
@@ -124,10 +133,12 @@ impl GpuEngine {
         // All of the adapter's limits: the defaults (128 MiB bindings, 8 storage buffers per
         // stage) are lower than what most adapters offer and than what the stages need.
         let limits = adapter.limits();
+        // Timestamps cost nothing until a pass asks for them, so take them where offered.
+        let timestamps = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("clothsort"),
-                required_features: wgpu::Features::empty(),
+                required_features: timestamps,
                 required_limits: limits.clone(),
                 ..Default::default()
             })
@@ -145,7 +156,69 @@ impl GpuEngine {
             max_chunk_pixels,
             fault_after: FaultAfter::from_env(),
             traffic: TrafficCounters::default(),
+            has_timestamps: !timestamps.is_empty(),
+            pass_timing: AtomicBool::new(false),
+            pending_passes: Mutex::new(Vec::new()),
+            pass_totals: Mutex::new(GpuPassTimes::default()),
         })
+    }
+
+    /// Turns the timing of every compute pass on or off (see [`GpuPassTimes`]); returns
+    /// whether passes are now timed, false when the adapter has no timestamp queries.
+    pub fn set_pass_timing(&self, on: bool) -> bool {
+        let on = on && self.has_timestamps;
+        self.pass_timing.store(on, Ordering::Relaxed);
+        on
+    }
+
+    pub(crate) fn pass_timing(&self) -> bool {
+        self.pass_timing.load(Ordering::Relaxed)
+    }
+
+    /// Notes a submitted recording's resolved timestamps, read by [`GpuEngine::pass_times`].
+    pub(crate) fn passes_submitted(&self, pending: PendingPasses) {
+        lock(&self.pending_passes).push(pending);
+    }
+
+    /// Device time of the passes timed so far, by recording label (`None` while timing is
+    /// off). Waits for the device to finish what was submitted, then reads the timestamps:
+    /// a round trip of its own, not counted in [`GpuEngine::traffic`].
+    pub fn pass_times(&self) -> Result<Option<GpuPassTimes>> {
+        if !self.pass_timing() {
+            return Ok(None);
+        }
+        let pending = std::mem::take(&mut *lock(&self.pending_passes));
+        let (sender, receiver) = std::sync::mpsc::channel();
+        let staging = pending.iter().flat_map(|p| &p.staging);
+        for buffer in staging.clone() {
+            let sender = sender.clone();
+            buffer.raw().slice(..buffer.padded_len()).map_async(wgpu::MapMode::Read, move |r| {
+                let _ = sender.send(r);
+            });
+        }
+        drop(sender);
+        let failed =
+            |e: String| Error::device(format!("GPU device {} failed: {e}", self.adapter_name));
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
+            .map_err(|e| failed(e.to_string()))?;
+        for result in receiver {
+            result.map_err(|e| failed(format!("cannot map timestamps ({e})")))?;
+        }
+        let period_ns = self.queue.get_timestamp_period();
+        let mut totals = lock(&self.pass_totals);
+        for p in &pending {
+            let mut ticks = Vec::new();
+            for buffer in &p.staging {
+                let view = buffer.raw().slice(..buffer.padded_len()).get_mapped_range();
+                ticks.extend_from_slice(&view.map_err(|e| failed(e.to_string()))?);
+            }
+            for buffer in &p.staging {
+                buffer.raw().unmap();
+            }
+            totals.add(p.label, pass_time(&ticks, p.passes, period_ns));
+        }
+        Ok(Some(totals.clone()))
     }
 
     /// What the engine has sent to and read from the device since it was opened.
@@ -267,6 +340,10 @@ impl GpuEngine {
         let groups_y = workgroups.div_ceil(groups_x);
         [groups_x as u32, groups_y as u32, (groups_x * workgroup_size) as u32]
     }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// The most pixels of f32 one binding can hold, in whole quads, and not more than one 2-D

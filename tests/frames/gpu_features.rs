@@ -225,3 +225,41 @@ fn a_gpu_frame_counts_its_dispatches_round_trips_and_bytes() {
     assert_eq!(g["bytes_read_back"], t.bytes_read_back, "{g}");
     assert!(profile("cpu").is_null());
 }
+
+#[test]
+fn a_timed_gpu_frame_gives_each_stage_its_passes_and_device_time() {
+    let Some(gpu) = common::gpu_or_skip() else { return };
+    let engine = gpu.engine().expect("the GPU backend has an engine");
+    let untimed = features(&gpu, "cloD01158", false);
+    assert_eq!(untimed.gpu_pass_times, None, "timing is off until asked for");
+    let on = engine.set_pass_timing(true);
+    let timed = features(&gpu, "cloD01158", false);
+    engine.set_pass_timing(false);
+    if !on {
+        // An adapter without timestamp queries cannot time passes: no times, not zeros.
+        assert_eq!(timed.gpu_pass_times, None);
+        return;
+    }
+    let times = timed.gpu_pass_times.expect("a timed frame has pass times");
+    let traffic = timed.gpu_traffic.expect("a GPU frame has a traffic profile");
+    // One timed pass per dispatch, and timing adds nothing to the frame's own traffic.
+    let passes: u64 = times.by_label.values().map(|t| t.passes).sum();
+    assert_eq!(passes, traffic.dispatches, "{times:?}");
+    assert_eq!(Some(traffic), untimed.gpu_traffic);
+    for label in ["height_map", "bsp", "thinning"] {
+        assert!(times.by_label.contains_key(label), "{label} missing from {times:?}");
+    }
+    assert!(times.by_label.values().all(|t| t.device_ms >= 0.0 && t.device_ms.is_finite()));
+    assert!(times.total_ms() > 0.0, "{times:?}");
+    let out = Command::new(env!("CARGO_BIN_EXE_clothsort"))
+        .args(["features", "--profile", "--backend", "gpu"])
+        .arg(frame("cloD01158"))
+        .output()
+        .expect("the binary runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let by_stage = v["gpu_pass_ms"].as_object().expect("gpu_pass_ms is an object");
+    let cli_passes: u64 = by_stage.values().map(|t| t["passes"].as_u64().unwrap()).sum();
+    assert_eq!(cli_passes, v["gpu_traffic"]["dispatches"].as_u64().unwrap(), "{v}");
+    assert!(by_stage["bsp"]["device_ms"].as_f64().is_some_and(|ms| ms > 0.0), "{v}");
+}
