@@ -48,7 +48,8 @@ from PIL import Image
 Image.open(sys.argv[1]).resize((1632, 2464), Image.NEAREST).save(sys.argv[2])
 EOF
 
-# The per-frame GPU profile (dispatches, submissions, round trips, bytes each way) and the
+# The per-frame GPU profile (dispatches, submissions, round trips, bytes each way, and each
+# stage's device time from timestamp queries: `gpu_pass_ms`) and the
 # stage times, on both backends at both sizes; three runs each, the last one warm on disk.
 profile() { # name backend frame
     step "$1" 120 bash -c 'for i in 1 2 3; do "$0" features "$2" --backend "$1" --profile; done' \
