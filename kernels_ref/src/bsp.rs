@@ -252,7 +252,10 @@ impl PatchOperator {
     /// `A^T W A` and `A^T W z` with 0/1 weights. The design rows are tensor products
     /// `u_i (x) v_j`, so each patch row j first sums its used pixels' 5x5 `u u^T` and 5-vector
     /// `u z`, then adds their Kronecker products with `v_j v_j^T` and `v_j`: about 40 000
-    /// multiply-adds a patch instead of 25 x 25 per pixel.
+    /// multiply-adds a patch instead of 25 x 25 per pixel. Both matrices are symmetric, and
+    /// entry `(s, r)` would be the sum of the same products in the same order as `(r, s)`
+    /// (`x * y == y * x` exactly), so only the lower triangles are summed and then mirrored:
+    /// the same bits for about 60% of the work.
     fn weighted_normal_equations(
         &self,
         patch: &[f32],
@@ -267,28 +270,41 @@ impl PatchOperator {
                 let (u, z) = (&self.axis[i], patch[j * p + i] as f64);
                 for a in 0..BASIS {
                     uz[a] += u[a] * z;
-                    for c in 0..BASIS {
+                    for c in 0..=a {
                         uu[a][c] += u[a] * u[c];
                     }
                 }
             }
+            mirror_lower(&mut uu);
             let v = &self.axis[j];
             // Control index = 5 * (v basis) + (u basis).
             for bv in 0..BASIS {
                 for a in 0..BASIS {
                     rhs[BASIS * bv + a] += uz[a] * v[bv];
                 }
-                for dv in 0..BASIS {
+                for dv in 0..=bv {
                     let vv = v[bv] * v[dv];
                     for a in 0..BASIS {
-                        for c in 0..BASIS {
+                        // Columns up to the diagonal: all of them left of the diagonal block.
+                        let columns = if dv == bv { a + 1 } else { BASIS };
+                        for c in 0..columns {
                             normal[BASIS * bv + a][BASIS * dv + c] += uu[a][c] * vv;
                         }
                     }
                 }
             }
         }
+        mirror_lower(&mut normal);
         (normal, rhs)
+    }
+}
+
+/// Copies the lower triangle of `m` onto its upper triangle.
+fn mirror_lower<const N: usize>(m: &mut [[f64; N]; N]) {
+    for r in 0..N {
+        for s in 0..r {
+            m[s][r] = m[r][s];
+        }
     }
 }
 
@@ -918,12 +934,66 @@ mod tests {
         use super::*;
         use proptest::prelude::*;
 
+        /// Every entry of both matrices summed on its own.
+        fn weighted_normal_equations_reference(
+            op: &PatchOperator,
+            patch: &[f32],
+            use_pixel: &[bool],
+        ) -> ([[f64; CONTROLS]; CONTROLS], [f64; CONTROLS]) {
+            let p = op.patch_size;
+            let mut normal = [[0.0f64; CONTROLS]; CONTROLS];
+            let mut rhs = [0.0f64; CONTROLS];
+            for j in 0..p {
+                let (mut uu, mut uz) = ([[0.0f64; BASIS]; BASIS], [0.0f64; BASIS]);
+                for i in (0..p).filter(|&i| use_pixel[j * p + i]) {
+                    let (u, z) = (&op.axis[i], patch[j * p + i] as f64);
+                    for a in 0..BASIS {
+                        uz[a] += u[a] * z;
+                        for c in 0..BASIS {
+                            uu[a][c] += u[a] * u[c];
+                        }
+                    }
+                }
+                let v = &op.axis[j];
+                for bv in 0..BASIS {
+                    for a in 0..BASIS {
+                        rhs[BASIS * bv + a] += uz[a] * v[bv];
+                    }
+                    for dv in 0..BASIS {
+                        let vv = v[bv] * v[dv];
+                        for a in 0..BASIS {
+                            for c in 0..BASIS {
+                                normal[BASIS * bv + a][BASIS * dv + c] += uu[a][c] * vv;
+                            }
+                        }
+                    }
+                }
+            }
+            (normal, rhs)
+        }
+
         proptest! {
             #![proptest_config(ProptestConfig::with_cases(32))]
             #[test]
             fn basis_sums_to_one(u in 0.0f64..=1.0) {
                 let s: f64 = clamped_cubic_basis(u).iter().sum();
                 prop_assert!((s - 1.0).abs() < 1e-12);
+            }
+
+            /// The triangle-and-mirror sums are bit-equal to the full sums (as written before
+            /// 2026-12-25) on random heights and pixel masks.
+            #[test]
+            fn weighted_normal_equations_equal_the_full_sums(
+                seed in any::<u64>(), keep in 0.05f64..1.0, size in 5usize..24,
+            ) {
+                let op = PatchOperator::new(size).unwrap();
+                let mut rng = SplitMix64::new(seed);
+                let patch: Vec<f32> = (0..size * size).map(|_| rng.next_f64() as f32 * 90.0).collect();
+                let used: Vec<bool> = (0..size * size).map(|_| rng.next_f64() < keep).collect();
+                let (normal, rhs) = op.weighted_normal_equations(&patch, &used);
+                let (full_normal, full_rhs) = weighted_normal_equations_reference(&op, &patch, &used);
+                prop_assert_eq!(rhs.map(f64::to_bits), full_rhs.map(f64::to_bits));
+                prop_assert_eq!(normal.map(|r| r.map(f64::to_bits)), full_normal.map(|r| r.map(f64::to_bits)));
             }
 
             #[test]

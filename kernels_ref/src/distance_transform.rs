@@ -187,12 +187,17 @@ pub fn nearest_feature_at(features: &Mask, queries: &Mask) -> Grid<u32> {
                 return;
             }
             let rows = column_rows.row(cy);
-            env.nearest_in_row(rows, cy);
-            for (cx, (&q, &is_query)) in env.best.iter().zip(wanted).enumerate() {
-                if is_query && q != usize::MAX {
-                    let r = rows[q] as usize;
-                    out_row[x0 + cx] = ((r + y0) * w + q + x0) as u32;
-                }
+            env.set_row(rows, cy);
+            env.lower_envelope();
+            if env.parabolas.is_empty() {
+                return;
+            }
+            // The envelope read at the queries only (left to right, as `argmin` reads it).
+            let mut k = 0;
+            for (cx, _) in wanted.iter().enumerate().filter(|(_, &is_query)| is_query) {
+                let q = env.lowest_at(cx, &mut k);
+                let r = rows[q] as usize;
+                out_row[x0 + cx] = ((r + y0) * w + q + x0) as u32;
             }
         },
     );
@@ -307,17 +312,46 @@ impl Envelope {
     /// `best[x]`: the column of the nearest feature of pixel `(x, y)`, from `rows[q]`, the
     /// row of the nearest feature in column `q` (`u32::MAX`: none).
     fn nearest_in_row(&mut self, rows: &[u32], y: usize) {
-        // f(q) = squared vertical distance from (q, y) to the nearest feature of column q.
+        self.set_row(rows, y);
+        self.argmin();
+    }
+
+    /// `f` of row `y`: f(q) = squared vertical distance from (q, y) to the nearest feature of
+    /// column q.
+    fn set_row(&mut self, rows: &[u32], y: usize) {
         self.f.clear();
         self.f.extend(
             rows.iter().map(|&r| (r != u32::MAX).then(|| square((r as usize).abs_diff(y) as i64))),
         );
-        self.argmin();
     }
 
     /// 1-D step of Felzenszwalb & Huttenlocher: the lower envelope of the parabolas
     /// `f[q] + (x - q)^2`, then its argmin at every integer `x`.
     fn argmin(&mut self) {
+        self.lower_envelope();
+        self.best.clear();
+        if self.parabolas.is_empty() {
+            self.best.resize(self.f.len(), usize::MAX);
+            return;
+        }
+        let mut k = 0;
+        for x in 0..self.f.len() {
+            let q = self.lowest_at(x, &mut k);
+            self.best.push(q);
+        }
+    }
+
+    /// The vertex of the envelope's lowest parabola at `x`; `k` is where the search starts
+    /// and is left for the next, larger `x`. The envelope must not be empty.
+    fn lowest_at(&self, x: usize, k: &mut usize) -> usize {
+        while *k < self.starts.len() && self.starts[*k].lt_int(x as i64) {
+            *k += 1;
+        }
+        self.parabolas[*k].0
+    }
+
+    /// The lower envelope of the parabolas `f[q] + (x - q)^2` (`parabolas`, `starts`).
+    fn lower_envelope(&mut self) {
         let (envelope, starts) = (&mut self.parabolas, &mut self.starts);
         envelope.clear();
         starts.clear();
@@ -337,18 +371,6 @@ impl Envelope {
                 }
             }
             envelope.push((q, fq));
-        }
-        self.best.clear();
-        if envelope.is_empty() {
-            self.best.resize(self.f.len(), usize::MAX);
-            return;
-        }
-        let mut k = 0;
-        for x in 0..self.f.len() {
-            while k < starts.len() && starts[k].lt_int(x as i64) {
-                k += 1;
-            }
-            self.best.push(envelope[k].0);
         }
     }
 }

@@ -71,6 +71,31 @@ impl<T: Clone> Grid<T> {
             data: self.data.par_iter().map(&f).collect(),
         }
     }
+
+    /// `f` of the two values at every pixel of `self` and `other` (the same size), in
+    /// parallel: a per-pixel combination without an indexed lookup per pixel.
+    ///
+    /// ```
+    /// use kernels_ref::grid::Grid;
+    /// let a = Grid::from_fn(3, 2, |x, y| x + y);
+    /// let b = Grid::new(3, 2, 10);
+    /// assert_eq!(a.zip_map(&b, |&p, &q| p * q).data(), &[0, 10, 20, 10, 20, 30]);
+    /// ```
+    pub fn zip_map<U: Sync, V: Send, F: Fn(&T, &U) -> V + Sync>(
+        &self,
+        other: &Grid<U>,
+        f: F,
+    ) -> Grid<V>
+    where
+        T: Sync,
+    {
+        assert_eq!((self.width, self.height), (other.width, other.height), "grids differ in size");
+        Grid {
+            width: self.width,
+            height: self.height,
+            data: self.data.par_iter().zip(&other.data).map(|(a, b)| f(a, b)).collect(),
+        }
+    }
 }
 
 impl<T> Grid<T> {

@@ -141,9 +141,7 @@ pub fn height_map_from_plane(
         return Err(HeightMapError::NoValidDepth);
     }
     let has_data = match labels {
-        Some(l) => Grid::par_from_fn(depth.width(), depth.height(), |x, y| {
-            valid[(x, y)] && l[(x, y)] != LABEL_BACKGROUND
-        }),
+        Some(l) => valid.zip_map(l, |&v, &l| v && l != LABEL_BACKGROUND),
         None => valid.clone(),
     };
     // Every pixel is its own nearest when nothing is missing: no distance transform, no fill.
@@ -151,9 +149,7 @@ pub fn height_map_from_plane(
     let garment = match labels {
         Some(l) => l.map(|&v| v == LABEL_GARMENT),
         None => {
-            let above = Grid::par_from_fn(depth.width(), depth.height(), |x, y| {
-                has_data[(x, y)] && raw[(x, y)] as f64 > p.garment_threshold_mm
-            });
+            let above = has_data.zip_map(&raw, |&d, &r| d && r as f64 > p.garment_threshold_mm);
             let above = largest_components(&above, p.min_garment_area, p.min_relative_area);
             // An invalid pixel belongs to the garment when its nearest measured pixel does.
             match &nearest {

@@ -268,13 +268,19 @@ fn total_least_squares(
             c[k] += q[k] / n;
         }
     }
+    // The lower triangle, mirrored: (j, i) would sum the same products in the same order.
     let mut sums = [[0.0; 3]; 3];
     for q in kept() {
         let d = sub(q, c);
         for i in 0..3 {
-            for j in 0..3 {
+            for j in 0..=i {
                 sums[i][j] += d[i] * d[j];
             }
+        }
+    }
+    for i in 0..3 {
+        for j in 0..i {
+            sums[j][i] = sums[i][j];
         }
     }
     let cov = Mat::<f64>::from_fn(3, 3, |i, j| sums[i][j]);
