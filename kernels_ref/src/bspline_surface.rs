@@ -440,11 +440,12 @@ fn project<T: Copy + Into<f64> + Sync>(bx: &AxisBasis, by: &AxisBasis, z: &Grid<
         .into_par_iter()
         .map(|y| {
             let mut acc = vec![0.0; ncx];
-            for (x, &v) in z.row(y).iter().enumerate() {
-                let (k, b) = (bx.first[x], &bx.value[x]);
+            // Each pixel's four controls as one slice: one bounds check a pixel, not four.
+            for ((&v, &k), b) in z.row(y).iter().zip(&bx.first).zip(&bx.value) {
                 let v: f64 = v.into();
+                let a: &mut [f64; 4] = (&mut acc[k..k + 4]).try_into().expect("4 controls");
                 for i in 0..4 {
-                    acc[k + i] += b[i] * v;
+                    a[i] += b[i] * v;
                 }
             }
             acc

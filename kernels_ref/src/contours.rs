@@ -9,6 +9,7 @@
 
 use crate::grid::{Grid, Mask};
 use crate::thinning::thin;
+use rayon::prelude::*;
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -34,7 +35,7 @@ impl ContourParams {
 
 /// The Laplacian map `zxx + zyy`.
 pub fn laplacian(zxx: &Grid<f32>, zyy: &Grid<f32>) -> Grid<f32> {
-    Grid::par_from_fn(zxx.width(), zxx.height(), |x, y| zxx[(x, y)] + zyy[(x, y)])
+    zxx.zip_map(zyy, |&a, &b| a + b)
 }
 
 /// Unthinned zero-crossings of `lap` with at least `min_contrast` across the pair.
@@ -50,22 +51,28 @@ pub fn zero_crossings(lap: &Grid<f32>, min_contrast: f64) -> Mask {
     let crossing = |a: f32, b: f32| {
         ((a < 0.0 && b >= 0.0) || (a >= 0.0 && b < 0.0)) && ((a - b).abs() as f64) > min_contrast
     };
-    Grid::par_from_fn(lap.width(), lap.height(), |x, y| {
-        let a = lap[(x, y)];
-        let after = [lap.get(x + 1, y), lap.get(x, y + 1)];
-        let before = [
-            x.checked_sub(1).and_then(|l| lap.get(l, y)),
-            y.checked_sub(1).and_then(|u| lap.get(x, u)),
-        ];
-        after.into_iter().flatten().any(|&b| crossing(a, b) && a.abs() <= b.abs())
-            || before.into_iter().flatten().any(|&b| crossing(b, a) && a.abs() < b.abs())
-    })
+    let (w, h) = (lap.width(), lap.height());
+    let mut out = Mask::new(w, h, false);
+    out.data_mut().par_chunks_mut(w.max(1)).enumerate().for_each(|(y, marks)| {
+        // The row, and the rows above and below where they exist.
+        let row = lap.row(y);
+        let up = y.checked_sub(1).map(|u| lap.row(u));
+        let down = (y + 1 < h).then(|| lap.row(y + 1));
+        for (x, mark) in marks.iter_mut().enumerate() {
+            let a = row[x];
+            let after = [row.get(x + 1), down.map(|d| &d[x])];
+            let before = [x.checked_sub(1).map(|l| &row[l]), up.map(|u| &u[x])];
+            *mark = after.into_iter().flatten().any(|&b| crossing(a, b) && a.abs() <= b.abs())
+                || before.into_iter().flatten().any(|&b| crossing(b, a) && a.abs() < b.abs());
+        }
+    });
+    out
 }
 
 /// The thinned contour map inside `garment`.
 pub fn contours(lap: &Grid<f32>, garment: &Mask, p: &ContourParams) -> Mask {
     let z = zero_crossings(lap, p.min_contrast);
-    let inside = Grid::par_from_fn(z.width(), z.height(), |x, y| z[(x, y)] && garment[(x, y)]);
+    let inside = z.zip_map(garment, |&c, &g| c && g);
     thin(&inside)
 }
 

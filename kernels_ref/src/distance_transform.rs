@@ -145,7 +145,7 @@ pub fn nearest_feature_for(features: &Mask, queries: &Mask) -> Grid<u32> {
     let w = features.width();
     let mut out = Grid::new(w, features.height(), u32::MAX);
     let Some((x0, y0, x1, y1)) = bounding_box(features, queries) else { return out };
-    let crop = Grid::par_from_fn(x1 - x0, y1 - y0, |x, y| features[(x0 + x, y0 + y)]);
+    let crop = features.crop(x0, y0, x1 - x0, y1 - y0);
     let near = nearest_feature(&crop).nearest;
     let cw = crop.width();
     for y in 0..crop.height() {
@@ -177,7 +177,7 @@ pub fn nearest_feature_at(features: &Mask, queries: &Mask) -> Grid<u32> {
     let w = features.width();
     let mut out = Grid::new(w, features.height(), u32::MAX);
     let Some((x0, y0, x1, y1)) = bounding_box(features, queries) else { return out };
-    let crop = Grid::par_from_fn(x1 - x0, y1 - y0, |x, y| features[(x0 + x, y0 + y)]);
+    let crop = features.crop(x0, y0, x1 - x0, y1 - y0);
     let column_rows = nearest_row_in_columns(&crop);
     out.data_mut()[y0 * w..y1 * w].par_chunks_mut(w).enumerate().for_each_init(
         Envelope::default,

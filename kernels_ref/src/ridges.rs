@@ -86,13 +86,7 @@ pub fn coarse_level_k2(
             let k2 = fit.map_derivatives(pixel_mm, region, |d| {
                 principal_curvatures(d[1], d[2], d[3], d[4], d[5]).1 as f32
             });
-            Some(Grid::par_from_fn(k2.width(), k2.height(), |x, y| {
-                if region[(x, y)] {
-                    k2[(x, y)]
-                } else {
-                    f32::NAN
-                }
-            }))
+            Some(k2.zip_map(region, |&k, &inside| if inside { k } else { f32::NAN }))
         })
         .collect()
 }
@@ -100,9 +94,7 @@ pub fn coarse_level_k2(
 /// Pixels that may become ridge pixels: in the garment, with an allowed (filtered)
 /// shape-index class. The coarse levels need their curvature there only.
 pub fn ridge_candidates(classes: &Grid<u8>, garment: &Mask, p: &RidgeParams) -> Mask {
-    Grid::par_from_fn(classes.width(), classes.height(), |x, y| {
-        garment[(x, y)] && p.classes.contains(&classes[(x, y)])
-    })
+    garment.zip_map(classes, |&g, c| g && p.classes.contains(c))
 }
 
 /// The thinned ridge map: `k2_levels[l]` thresholded at `thresholds[l]`, OR-ed, kept on the

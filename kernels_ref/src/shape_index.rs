@@ -74,9 +74,10 @@ pub fn shape_index_maps(
     garment: &Mask,
     planar_tolerance: f64,
 ) -> (Grid<f32>, Grid<u8>) {
-    let si = Grid::par_from_fn(k1.width(), k1.height(), |x, y| {
-        let (a, b) = (k1[(x, y)] as f64, k2[(x, y)] as f64);
-        if !garment[(x, y)] || (a.abs() < planar_tolerance && b.abs() < planar_tolerance) {
+    let in_garment = k1.zip_map(garment, |&a, &g| g.then_some(a));
+    let si = in_garment.zip_map(k2, |&a, &b| {
+        let (Some(a), b) = (a.map(f64::from), b as f64) else { return f32::NAN };
+        if a.abs() < planar_tolerance && b.abs() < planar_tolerance {
             f32::NAN
         } else {
             shape_index(a, b) as f32

@@ -128,7 +128,7 @@ pub fn dense_features(
 pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -> FrameFeatures {
     let DenseFeatures { height, has_data, garment, surface, k2, mut timer, .. } = d;
     let t = &mut timer;
-    let (x0, y0, cw, ch) = d.window;
+    let (x0, y0, _, _) = d.window;
     let candidates = ridge_candidates(&d.classes, &garment, &p.ridges);
     let mut k2_levels = vec![k2];
     k2_levels.extend(coarse_level_k2(
@@ -152,7 +152,7 @@ pub fn topology_features(d: DenseFeatures, p: &CheckedParams, keep_maps: bool) -
     drop(nearest);
     t.lap(Stage::Tsd);
 
-    let usable = Grid::par_from_fn(cw, ch, |x, y| has_data[(x, y)] && garment[(x, y)]);
+    let usable = has_data.zip_map(&garment, |&d, &g| d && g);
     let bsp = bsp_descriptors(&height, &usable, &ridge_map, &p.bsp);
     t.lap(Stage::Bsp);
 
