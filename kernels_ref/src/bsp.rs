@@ -10,6 +10,7 @@
 
 use crate::grid::{Grid, Mask};
 use crate::rng::SplitMix64;
+use crate::symmetric::mirror_lower;
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
 use faer::{Accum, Mat, Par, Side};
@@ -296,15 +297,6 @@ impl PatchOperator {
         }
         mirror_lower(&mut normal);
         (normal, rhs)
-    }
-}
-
-/// Copies the lower triangle of `m` onto its upper triangle.
-fn mirror_lower<const N: usize>(m: &mut [[f64; N]; N]) {
-    for r in 0..N {
-        for s in 0..r {
-            m[s][r] = m[r][s];
-        }
     }
 }
 

@@ -19,6 +19,7 @@ pub mod ridges;
 pub mod rng;
 pub mod segmentation;
 pub mod shape_index;
+mod symmetric;
 #[cfg(test)]
 mod test_support;
 pub mod thinning;

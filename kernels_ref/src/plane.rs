@@ -7,8 +7,13 @@
 
 use crate::grid::{Grid, Mask};
 use crate::rng::SplitMix64;
+use crate::symmetric::mirror_lower;
 use faer::Mat;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Sample points a RANSAC hypothesis is scored on between checks of whether it can still win.
+const SCORE_BLOCK: usize = 1024;
 
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -148,25 +153,8 @@ pub fn fit_table_plane(
         .collect();
     // Scored on coordinate columns: the same sums as `height_of`, in a loop that vectorises.
     let column = |k: usize| -> Vec<f64> { sample.iter().map(|q| q[k]).collect() };
-    let (xs, ys, zs) = (column(0), column(1), column(2));
-    let scores: Vec<usize> = hypotheses
-        .par_iter()
-        .map(|h| {
-            let ([a, b, c], d) = (h.normal, h.offset);
-            let n = xs.len();
-            let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
-            let mut near = 0usize;
-            for i in 0..n {
-                near += ((a * xs[i] + b * ys[i] + c * zs[i] - d).abs() < p.inlier_threshold_mm)
-                    as usize;
-            }
-            near
-        })
-        .collect();
-    let best = (0..hypotheses.len())
-        .max_by_key(|&i| (scores[i], std::cmp::Reverse(i)))
-        .map(|i| (scores[i], hypotheses[i]));
-    let (_, mut plane) = best?;
+    let columns = [column(0), column(1), column(2)];
+    let mut plane = hypotheses[best_hypothesis(&hypotheses, &columns, p.inlier_threshold_mm)?];
     for _ in 0..p.refinements {
         let current = plane;
         match total_least_squares(&points, |q| current.height_of(q).abs() < p.inlier_threshold_mm) {
@@ -181,6 +169,39 @@ pub fn fit_table_plane(
         .fold((0, 0.0), |(n, sq), d| (n + 1, sq + d * d));
     let rms_mm = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
     Some(PlaneFit { plane, rms_mm, inliers: n })
+}
+
+/// The index of the first hypothesis with the most sample points (`columns`: their x, y and z)
+/// within `threshold` of it; `None` without hypotheses.
+///
+/// A hypothesis is dropped once even all its remaining points could not lift it to the best
+/// complete score seen so far. That never drops one with the highest score (its bound stays at
+/// or above every complete score), so the pick is the one the full scores give, whichever
+/// hypotheses the threads happened to drop.
+fn best_hypothesis(hypotheses: &[Plane], columns: &[Vec<f64>; 3], threshold: f64) -> Option<usize> {
+    let [xs, ys, zs] = columns;
+    let n = xs.len();
+    let best_seen = AtomicUsize::new(0);
+    let scores: Vec<usize> = hypotheses
+        .par_iter()
+        .map(|h| {
+            let ([a, b, c], d) = (h.normal, h.offset);
+            let mut near = 0usize;
+            for start in (0..n).step_by(SCORE_BLOCK) {
+                if near + (n - start) < best_seen.load(Ordering::Relaxed) {
+                    return 0;
+                }
+                let end = (start + SCORE_BLOCK).min(n);
+                let (xs, ys, zs) = (&xs[start..end], &ys[start..end], &zs[start..end]);
+                for i in 0..xs.len() {
+                    near += ((a * xs[i] + b * ys[i] + c * zs[i] - d).abs() < threshold) as usize;
+                }
+            }
+            best_seen.fetch_max(near, Ordering::Relaxed);
+            near
+        })
+        .collect();
+    (0..hypotheses.len()).max_by_key(|&i| (scores[i], std::cmp::Reverse(i)))
 }
 
 /// Height (mm) above `plane` of every pixel; NaN where the depth is not finite.
@@ -278,11 +299,7 @@ fn total_least_squares(
             }
         }
     }
-    for i in 0..3 {
-        for j in 0..i {
-            sums[j][i] = sums[i][j];
-        }
-    }
+    mirror_lower(&mut sums);
     let cov = Mat::<f64>::from_fn(3, 3, |i, j| sums[i][j]);
     let eig = cov.self_adjoint_eigen(faer::Side::Lower).ok()?;
     let u = eig.U();
@@ -362,6 +379,55 @@ mod tests {
         let depth = Grid::new(4, 4, f32::NAN);
         assert!(fit_table_plane(&depth, &Mask::new(4, 4, true), &cam, &PlaneParams::default())
             .is_none());
+    }
+
+    /// Every hypothesis scored on every point, as before 2026-12-25.
+    fn best_hypothesis_reference(
+        hypotheses: &[Plane],
+        columns: &[Vec<f64>; 3],
+        t: f64,
+    ) -> Option<usize> {
+        let score = |h: &Plane| {
+            let n = columns[0].len();
+            (0..n)
+                .filter(|&i| (h.height_of([columns[0][i], columns[1][i], columns[2][i]])).abs() < t)
+                .count()
+        };
+        (0..hypotheses.len()).max_by_key(|&i| (score(&hypotheses[i]), std::cmp::Reverse(i)))
+    }
+
+    #[test]
+    fn dropping_hopeless_hypotheses_picks_what_the_full_scores_pick() {
+        // Points on two planes (a table and a raised shelf) plus noise, and hypotheses
+        // through random triples: many tie, many are hopeless.
+        for seed in 0..40u64 {
+            let mut rng = SplitMix64::new(seed);
+            let n = 500 + rng.below(5000);
+            let points: Vec<[f64; 3]> = (0..n)
+                .map(|_| {
+                    let (x, y) = (rng.next_f64() * 400.0, rng.next_f64() * 300.0);
+                    let z = match rng.below(3) {
+                        0 => 800.0 + rng.next_f64(),
+                        1 => 750.0 + 0.1 * x,
+                        _ => 600.0 + rng.next_f64() * 200.0,
+                    };
+                    [x, y, z]
+                })
+                .collect();
+            let hypotheses: Vec<Plane> = (0..64)
+                .filter_map(|_| {
+                    let t = [0; 3].map(|_| points[rng.below(n)]);
+                    Plane::through(t[0], t[1], t[2])
+                })
+                .collect();
+            let columns = [0, 1, 2].map(|k| points.iter().map(|q| q[k]).collect::<Vec<_>>());
+            let threshold = [0.5, 2.0, 10.0][seed as usize % 3];
+            assert_eq!(
+                best_hypothesis(&hypotheses, &columns, threshold),
+                best_hypothesis_reference(&hypotheses, &columns, threshold),
+                "seed {seed}"
+            );
+        }
     }
 
     #[test]
